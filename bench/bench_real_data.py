@@ -54,15 +54,19 @@ def main() -> int:
     flights = sorted(p for p in ts.glob("exp*") if p.is_dir()) if ts.is_dir() else []
     if flights:
         print("\n== TinySense Crazyflie flights: RMSE against motion capture over the airborne window")
+        print("   (ours: the vehicle's tilt gain and lateral process noise identified on the OTHER flight,")
+        print("    held out; uncalibrated: physics gain 1 and the stack's process noise)")
         print(f"{'flight':<8}{'altitude m':>12}{'onboard':>10}{'fwd vel m/s':>13}{'onboard':>10}"
-              f"{'(tilt gain 1)':>15}{'offset ms':>11}")
+              f"{'uncalibrated':>14}{'calibrated on':>15}{'offset ms':>11}")
         out["tinysense"] = {}
         for f in flights:
-            r = tinysense.validate(f)
+            others = [o for o in flights if o != f]
+            r = tinysense.validate(f, calibration=others[0] if others else None)
             d = r["detail"]
+            cal = d["calibration"]["flight"] if d["calibration"] else "-"
             print(f"{f.name:<8}{r['altitude_rmse_m']:12.4f}{r['onboard_altitude_rmse_m']:10.4f}"
                   f"{r['velocity_rmse_mps']:13.4f}{r['onboard_velocity_rmse_mps']:10.4f}"
-                  f"{d['velocity_rmse_mps_tilt_gain_1']:15.4f}{1e3 * r['time_offset_s']:11.1f}")
+                  f"{d['velocity_rmse_mps_uncalibrated']:14.4f}{Path(cal).name:>15}{1e3 * r['time_offset_s']:11.1f}")
             out["tinysense"][f.name] = r
         print(f"{'published':<8}{'':>12}{0.021:10.3f}{'':>13}{0.075:10.3f}   (the Crazyflie's onboard filter)")
     if args.json:

@@ -387,28 +387,48 @@ def test_broad_twin_agrees_with_c_on_a_real_slice():
 @needs_tinysense
 def test_tinysense_flight():
     """exp2: the C altitude and lateral filters on the Crazyflie's ToF, flow and pitch, scored with
-    the onboard estimate the same way. Measured: altitude 0.0151 (onboard 0.0167) m, forward
-    velocity 0.0755 (onboard 0.0657) m/s, clock offset -23.9 ms, marker-to-body yaw -91.6 deg."""
+    the onboard estimate the same way, the vehicle's tilt gain and lateral process noise identified
+    on the OTHER flight (exp1, held out). Measured: altitude 0.0151 (onboard 0.0167) m, forward
+    velocity 0.0711 (onboard 0.0657; uncalibrated 0.110) m/s, clock offset -23.9 ms, marker-to-body
+    yaw -91.6 deg; exp1's constants: tilt gain 0.819 +- 0.013, noise 1.59 m/s^2."""
     from hoverfly.analysis import tinysense
 
-    r = tinysense.validate(DATA / "tinysense" / "exp2")
+    r = tinysense.validate(DATA / "tinysense" / "exp2", calibration=DATA / "tinysense" / "exp1")
     assert set(["altitude_rmse_m", "velocity_rmse_mps", "onboard_altitude_rmse_m", "onboard_velocity_rmse_mps",
                 "time_offset_s"]) <= set(r)
+    d = r["detail"]
     assert r["altitude_rmse_m"] < 0.018                        # measured 0.0151
     assert r["altitude_rmse_m"] < r["onboard_altitude_rmse_m"]
-    assert r["velocity_rmse_mps"] < 0.085                      # measured 0.0755
+    # the issue's goal: at or below the published 0.075 m/s of the Crazyflie's onboard filter
+    assert r["velocity_rmse_mps"] <= 0.075                     # measured 0.0711
+    # the calibration is what buys it: physics gain 1 and the stack's noise give 0.110
+    assert d["velocity_rmse_mps_uncalibrated"] > r["velocity_rmse_mps"] + 0.02
+    # the gain the other flight gives is the physical picture (thrust short of weight / cos tilt)
+    assert 0.75 < d["calibration"]["tilt_gain"] < 0.9          # measured 0.819
+    assert d["calibration"]["flight"].endswith("exp1")
     assert r["onboard_altitude_rmse_m"] == pytest.approx(0.0167, abs=0.001)
     assert r["onboard_velocity_rmse_mps"] == pytest.approx(0.0657, abs=0.003)
     assert -0.040 < r["time_offset_s"] < -0.010                # measured -0.0239
-    assert abs(r["detail"]["marker_to_body_yaw_deg"] + 91.5) < 2.0
-    assert r["detail"]["surface_steps"] == 0
+    assert abs(d["marker_to_body_yaw_deg"] + 91.5) < 2.0
+    assert d["surface_steps"] == 0
+
+
+@needs_tinysense
+def test_tinysense_calibration_on_the_scored_flight_is_refused():
+    from hoverfly.analysis import tinysense
+    from hoverfly.analysis._io import DataError
+
+    with pytest.raises(DataError, match="calibration flight is the scored flight"):
+        tinysense.validate(DATA / "tinysense" / "exp1", calibration=DATA / "tinysense" / "exp1")
 
 
 @needs_tinysense
 def test_validate_tinysense_cli_json(capsys):
     assert cli.main(["validate", "tinysense", str(DATA / "tinysense" / "exp1"), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
-    assert r["altitude_rmse_m"] < 0.019 and r["velocity_rmse_mps"] < 0.085   # measured 0.0157, 0.0741
+    # uncalibrated (physics tilt gain 1): measured 0.0157 m, 0.0988 m/s
+    assert r["altitude_rmse_m"] < 0.019 and r["velocity_rmse_mps"] < 0.11
+    assert r["detail"]["calibration"] is None and r["detail"]["tilt_gain"] == 1.0
 
 
 def test_validate_missing_dir_is_one_line(tmp_path, capsys):

@@ -18,7 +18,7 @@
     hoverfly analyze LOG MOCAP [--json] [--out DIR]     a logged flight against motion capture (sync, align, score)
     hoverfly estimate-attitude IN.npz OUT.npz           the C attitude filter over an IMU recording
     hoverfly validate broad DIR [--json]                BROAD trials: ours, the paper's, VQF, ahrs Mahony/Madgwick
-    hoverfly validate tinysense DIR [--json]            a TinySense Crazyflie flight: altitude, forward velocity
+    hoverfly validate tinysense DIR [--calibrate-on OTHER] [--json]   a Crazyflie flight: altitude, fwd velocity
     hoverfly version
 """
 

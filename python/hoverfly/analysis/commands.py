@@ -3,7 +3,7 @@
     hoverfly analyze LOG MOCAP [--json] [--out DIR]      a logged flight scored against mocap
     hoverfly estimate-attitude IN.npz OUT.npz            the C attitude filter over an IMU file
     hoverfly validate broad DIR [--json]                 BROAD trials: ours, paper, VQF, ahrs
-    hoverfly validate tinysense DIR [--json]             a TinySense Crazyflie flight
+    hoverfly validate tinysense DIR [--calibrate-on OTHER] [--json]   a TinySense Crazyflie flight
 
 Errors are one line naming the file and the field (cli.main prints them); outputs are written
 to a temporary file next to the target and renamed, so a failure leaves nothing half-written.
@@ -128,7 +128,8 @@ def _cmd_validate_broad(args) -> int:
 def _cmd_validate_tinysense(args) -> int:
     from . import tinysense
 
-    res = tinysense.validate(args.dir, overrides=_overrides(args.set), stack=args.stack)
+    res = tinysense.validate(args.dir, overrides=_overrides(args.set), stack=args.stack,
+                             calibration=args.calibrate_on)
     if args.json:
         _dump(res)
     else:
@@ -136,6 +137,13 @@ def _cmd_validate_tinysense(args) -> int:
         print(f"flight {d['flight']}: window {d['window']}")
         print(f"  clock: {d['clock']}, time_offset_s {res['time_offset_s'] * 1e3:+.1f} ms ({d['sync']})")
         print(f"  marker-to-body yaw {d['marker_to_body_yaw_deg']:.1f} deg; mocap {d['mocap']['retimed']}")
+        cal = d["calibration"]
+        if cal:
+            print(f"  vehicle calibrated on {cal['flight']}: tilt gain {cal['tilt_gain']:.3f} "
+                  f"+- {cal['tilt_gain_sigma']:.3f}, lateral process noise {cal['lateral_accel_noise_ms2']:g} m/s^2")
+        else:
+            print(f"  uncalibrated: tilt gain {d['tilt_gain']:g} (physics), lateral process noise "
+                  f"{d['lateral_accel_noise_ms2']:g} m/s^2 (the stack's); --calibrate-on OTHER_FLIGHT fits both")
         print(f"  {'':<22}{'ours':>10}{'onboard':>10}{'published':>11}")
         print(f"  {'altitude RMSE (m)':<22}{res['altitude_rmse_m']:10.4f}{res['onboard_altitude_rmse_m']:10.4f}{0.021:11.3f}")
         print(f"  {'fwd velocity RMSE (m/s)':<22}{res['velocity_rmse_mps']:10.4f}"
@@ -228,6 +236,9 @@ def add_parsers(sub) -> None:
     t = vsub.add_parser("tinysense", help="a TinySense Crazyflie flight: altitude and forward velocity vs mocap")
     t.add_argument("dir", help="one flight's directory (cf_*.csv, mocap_*.csv, ts_*.csv)")
     t.add_argument("--json", action="store_true")
+    t.add_argument("--calibrate-on", metavar="OTHER_DIR",
+                   help="identify the vehicle's tilt gain and lateral process noise on another flight's "
+                        "log and mocap, and score this one with them (held out)")
     t.add_argument("--stack", choices=["paper", "hoverfly"], default="hoverfly")
     t.add_argument("--set", action="append", metavar="NAME=VALUE", help="a parameter override (repeatable)")
     t.set_defaults(func=_cmd_validate_tinysense)

@@ -56,7 +56,8 @@ from ._io import DataError, PathLike
 from .logs import Log, read_log
 from .mocap import Mocap, read_mocap
 
-__all__ = ["CRAZYFLIE_OVERRIDES", "find_flight", "load_flight", "validate", "PMW3901_RAD_PER_PX"]
+__all__ = ["CRAZYFLIE_OVERRIDES", "find_flight", "load_flight", "validate", "identify_vehicle",
+           "PMW3901_RAD_PER_PX"]
 
 G = 9.80665
 PMW3901_RAD_PER_PX = math.radians(42.0) / 35.0   # 35 px over the ~42 deg field of view
@@ -67,11 +68,16 @@ TOF_AGE_S = 0.025                                # 12.5 ms mid-window + 12.5 ms 
 TICK_HZ = 480.0
 AIRBORNE_M = 0.15
 LIFTOFF_M = 0.05
-# The Crazyflie's forward acceleration per g tan(pitch) at zero lag: 0.82 (exp1) and 0.83 (exp2),
-# regressing the mocap acceleration on the logged pitch (thrust below weight / cos tilt in the
-# manoeuvres, drag): a vehicle constant identified on this data set's motion capture, the one
-# number of the pipeline that is (docs/real-data.md; gain 1 is reported too).
-TILT_GAIN = 0.83
+# The lateral filter's process input for a Crazyflie: TILT_GAIN * g tan(pitch). Physics says 1
+# (level flight, thrust = weight / cos tilt); the real vehicle gives 0.82 (exp1) and 0.83 (exp2)
+# when the mocap forward acceleration is regressed on g tan(pitch) (thrust below weight / cos tilt
+# in the manoeuvres, drag). Without a calibration flight the pipeline uses the physics value;
+# `validate(..., calibration=OTHER_FLIGHT)` identifies the gain and the lateral process noise on
+# another flight's motion capture (identify_vehicle) and scores the held-out flight with them.
+TILT_GAIN = 1.0
+# the process-noise grid identify_vehicle searches (m/s^2, log-spaced over the plausible range:
+# from a well-modelled vehicle to "the model explains little")
+ACCEL_NOISE_GRID_MS2 = tuple(float(x) for x in np.round(np.geomspace(0.25, 8.0, 16), 4))
 
 # The Crazyflie's sensors and frame for the flight software's models (on the hoverfly stack).
 CRAZYFLIE_OVERRIDES = {
@@ -148,10 +154,9 @@ def _hold(idx: np.ndarray, values: np.ndarray, n: int, initial) -> np.ndarray:
     return out
 
 
-def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: str = "hoverfly",
-             tilt_gain: float = TILT_GAIN) -> dict:
-    """Run and score one flight (module docstring). Returns the JSON dict (the five keys of the
-    issue, then "detail"; "_series" holds the scored time series for plots)."""
+def _prepare(directory: PathLike) -> dict:
+    """Steps 1-2 of the pipeline (module docstring), and the mocap references at the log samples:
+    everything a filter run and its scoring need."""
     cf, mo, files = load_flight(directory)
     t = cf.time_s
     w_y = np.radians(cf["gyro_pitch_filtered"])     # deg/s in the file -> rad/s, +y FLU
@@ -229,21 +234,8 @@ def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: st
         raise DataError(f"{directory}: the ToF never rises {LIFTOFF_M} m above its reading at rest ({ground:.3f} m)")
     on_ground = np.arange(n) < di[up[0]]
 
-    params = firmware.make_params(stack, {**CRAZYFLIE_OVERRIDES, **dict(overrides or {})})
-
-    def run(gain: float) -> dict:
-        acc_xy = np.column_stack([gain * G * np.tan(pitch_t), np.zeros(n)])
-        return estimators.run_estimators(params, inputs, q, np.zeros(n), acc_xy, on_ground, rec)
-
-    rec = ["alt.z_m", "alt.zdot_ms", "alt.accepted", "alt.rejected", "alt.surface_steps", "lat.v_ms", "lat.accepted", "lat.rejected",
-           "tof_meas.status", "flow_meas.status", "flow_meas.v_body_ms"]
-    out = run(tilt_gain)
-    out_gain1 = run(1.0)
-
-    # 4. scoring at the log samples (the estimate right after each sample was processed)
+    # the mocap references at the log samples (forward = the body x axis, level)
     at = np.minimum(di, n - 1)
-    z_ours = out["alt.z_m"][at]
-    v_ours = out["lat.v_ms"][at, 0]
     truth = body.at(t)
     ex = Q.rotate(truth.quat, np.array([1.0, 0.0, 0.0]))
     ex[:, 2] = 0.0
@@ -255,6 +247,86 @@ def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: st
     win = (z_true > AIRBORNE_M) & keep
     if win.sum() < 20:
         raise DataError(f"{directory}: fewer than 20 airborne log samples to score")
+    return dict(directory=directory, files=files, cf=cf, mo=mo, t=t, t0=t0, n=n, di=di, at=at, inputs=inputs,
+                pitch=pitch, pitch_t=pitch_t, q=q, on_ground=on_ground, sync=s, event=ev, psi_mb=psi_mb,
+                gyro_gain=gain, ex=ex, v_true=v_true, z_true=z_true, win=win)
+
+
+_REC = ["alt.z_m", "alt.zdot_ms", "alt.accepted", "alt.rejected", "alt.surface_steps", "lat.v_ms",
+        "lat.accepted", "lat.rejected", "tof_meas.status", "flow_meas.status", "flow_meas.v_body_ms"]
+
+
+def _run(ctx: dict, params: dict, tilt_gain: float) -> dict:
+    """Step 3: the C altitude and lateral filters on the prepared inputs."""
+    n = ctx["n"]
+    acc_xy = np.column_stack([tilt_gain * G * np.tan(ctx["pitch_t"]), np.zeros(n)])
+    return estimators.run_estimators(params, ctx["inputs"], ctx["q"], np.zeros(n), acc_xy, ctx["on_ground"], _REC)
+
+
+def _velocity_rmse(ctx: dict, out: dict) -> float:
+    return metrics.rmse(out["lat.v_ms"][ctx["at"], 0], ctx["v_true"], ctx["win"])
+
+
+def identify_vehicle(directory: PathLike, overrides: Optional[Mapping] = None, stack: str = "hoverfly",
+                     _ctx: Optional[dict] = None) -> dict:
+    """The two vehicle constants of the lateral filter's process model, from one flight's log and
+    motion capture: the tilt gain (least squares of the mocap forward acceleration, a central
+    difference of the +-50 ms mocap velocity, on g tan(pitch) at zero lag over the airborne
+    window) and the lateral process noise (lateral.accel_noise_ms2: the value of
+    ACCEL_NOISE_GRID_MS2 with the least forward-velocity RMSE on this flight, at that gain).
+    Use them on ANOTHER flight (validate(..., calibration=...)): scored on the flight they were
+    fitted on, they flatter it."""
+    ctx = _ctx if _ctx is not None else _prepare(directory)
+    t, win = ctx["t"], ctx["win"]
+    v = ctx["v_true"]
+    acc = np.gradient(v, t)
+    x = G * np.tan(ctx["pitch"])
+    ok = win & np.isfinite(acc) & np.isfinite(x)
+    if ok.sum() < 20:
+        raise DataError(f"{directory}: fewer than 20 airborne samples to identify the tilt gain")
+    gain = float(np.dot(x[ok], acc[ok]) / np.dot(x[ok], x[ok]))
+    resid = acc[ok] - gain * x[ok]
+    gain_sigma = float(np.sqrt(np.mean(resid ** 2) / np.dot(x[ok], x[ok])))
+    base = {**CRAZYFLIE_OVERRIDES, **dict(overrides or {})}
+    scores = []
+    for a in ACCEL_NOISE_GRID_MS2:
+        params = firmware.make_params(stack, {**base, "lateral.accel_noise_ms2": a})
+        scores.append(_velocity_rmse(ctx, _run(ctx, params, gain)))
+    best = int(np.argmin(scores))
+    return {"flight": str(directory), "tilt_gain": gain, "tilt_gain_sigma": gain_sigma,
+            "lateral_accel_noise_ms2": ACCEL_NOISE_GRID_MS2[best],
+            "velocity_rmse_mps_on_this_flight": float(scores[best]),
+            "accel_noise_grid": {f"{a:g}": float(r) for a, r in zip(ACCEL_NOISE_GRID_MS2, scores)}}
+
+
+def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: str = "hoverfly",
+             calibration: Optional[object] = None) -> dict:
+    """Run and score one flight (module docstring). Returns the JSON dict (the five keys of the
+    issue, then "detail"; "_series" holds the scored time series for plots).
+
+    calibration: None (the physics tilt gain 1 and the stack's lateral process noise), the
+    directory of ANOTHER flight of the same vehicle (identify_vehicle runs on it), or
+    identify_vehicle's dict."""
+    ctx = _prepare(directory)
+    if calibration is not None and not isinstance(calibration, Mapping):
+        if Path(calibration).resolve() == Path(directory).resolve():
+            raise DataError(f"{calibration}: the calibration flight is the scored flight (use another flight)")
+        calibration = identify_vehicle(calibration, overrides, stack)
+    base = {**CRAZYFLIE_OVERRIDES, **dict(overrides or {})}
+    params_nominal = firmware.make_params(stack, base)
+    if calibration is not None:
+        tilt_gain = float(calibration["tilt_gain"])
+        params = firmware.make_params(stack, {**base, "lateral.accel_noise_ms2": calibration["lateral_accel_noise_ms2"]})
+    else:
+        tilt_gain, params = TILT_GAIN, params_nominal
+    out = _run(ctx, params, tilt_gain)
+    out_nominal = out if calibration is None else _run(ctx, params_nominal, TILT_GAIN)
+
+    cf, t, t0, di, at, win = ctx["cf"], ctx["t"], ctx["t0"], ctx["di"], ctx["at"], ctx["win"]
+    s, ev, mo, files = ctx["sync"], ctx["event"], ctx["mo"], ctx["files"]
+    z_true, v_true = ctx["z_true"], ctx["v_true"]
+    z_ours = out["alt.z_m"][at]
+    v_ours = out["lat.v_ms"][at, 0]
     alt = metrics.rmse(z_ours, z_true, win)
     ob_alt = metrics.rmse(np.asarray(cf["pz"], dtype=float), z_true, win)
     # the heights' offset to the mocap on the floor before take-off (not removed: the VL53L1x reads
@@ -263,7 +335,7 @@ def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: st
     rest = (np.arange(len(t)) < first_air) & (t > t[first_air] - 3.0) & (t < t[first_air] - 0.5) & np.isfinite(z_true)
     off = lambda z: float(np.nanmean(z[rest] - z_true[rest])) if rest.any() else float("nan")  # noqa: E731
     v_rmse = metrics.rmse(v_ours, v_true, win)
-    v_gain1 = metrics.rmse(out_gain1["lat.v_ms"][at, 0], v_true, win)
+    v_nominal = _velocity_rmse(ctx, out_nominal)
     ob_v = metrics.rmse(np.asarray(cf["vx"], dtype=float), v_true, win)
     return {
         "altitude_rmse_m": alt,
@@ -279,10 +351,12 @@ def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: st
             "sync_event": ev.detail + " (the ToF's own latency, ~25 ms, is in this one)",
             "clock": "t_log = t_mocap + time_offset_s",
             "mocap": {"quat_order": mo.quat_order, "retimed": mo.retimed, "rate_hz": mo.rate_hz},
-            "marker_to_body_yaw_deg": math.degrees(psi_mb),
-            "pitch_gyro_gain_vs_mocap": gain,
+            "marker_to_body_yaw_deg": math.degrees(ctx["psi_mb"]),
+            "pitch_gyro_gain_vs_mocap": ctx["gyro_gain"],
             "tilt_gain": tilt_gain,
-            "velocity_rmse_mps_tilt_gain_1": v_gain1,
+            "lateral_accel_noise_ms2": params["lateral.accel_noise_ms2"],
+            "calibration": None if calibration is None else dict(calibration),
+            "velocity_rmse_mps_uncalibrated": v_nominal,
             "window": f"mocap height > {AIRBORNE_M} m: {int(win.sum())} log samples, "
                       f"{t[win][0] - t0:.2f} to {t[win][-1] - t0:.2f} s",
             "height_offset_on_the_floor_m": {"ours": off(z_ours), "onboard": off(np.asarray(cf["pz"], float))},
@@ -290,8 +364,8 @@ def validate(directory: PathLike, overrides: Optional[Mapping] = None, stack: st
             "surface_steps": int(out["alt.surface_steps"][-1]),
             "flow_accepted": int(out["lat.accepted"][-1]),
             "flow_rejected_incl_window_markers": int(out["lat.rejected"][-1]),
-            "params": {k: params[k] for k in CRAZYFLIE_OVERRIDES},
+            "params": {k: params[k] for k in list(CRAZYFLIE_OVERRIDES) + ["lateral.accel_noise_ms2"]},
         },
-        "_series": {"out": out, "di": di, "inputs": inputs, "t": t - t0, "win": win, "z_ours": z_ours, "z_onboard": np.asarray(cf["pz"], float),
+        "_series": {"out": out, "di": di, "inputs": ctx["inputs"], "t": t - t0, "win": win, "z_ours": z_ours, "z_onboard": np.asarray(cf["pz"], float),
                     "z_true": z_true, "v_ours": v_ours, "v_onboard": np.asarray(cf["vx"], float), "v_true": v_true},
     }
