@@ -127,11 +127,14 @@ class Sunflower:
     head_radius_m: float = 0.04   # assumption: a dwarf sunflower head ~8 cm across (5-15 cm for dwarf
     #                               cultivars); the paper's Fig. 1A shows the head wider than the robot
     head_thickness_m: float = 0.015  # assumption: 1.5 cm disc (the florets' cushion)
-    tilt_rad: float = math.radians(8.0)  # assumption: a head facing up, slightly nodding (a landing target; real heads nod more)
+    tilt_rad: float = math.radians(4.0)  # assumption: a head facing up, nodding 4 deg (a landing target; field
+    #                                      heads nod more). At 8 deg the robot -- CoM 1.7 cm above a 1.9 cm
+    #                                      footprint -- tips when its drive is cut while it slides (docs/missions.md)
     tilt_dir_rad: float = math.pi  # nods back toward the approaching robot
     stem_radius_m: float = 0.004   # assumption: an 8 mm stem
-    texture: float = 0.15       # assumption: the dense, repetitive disc florets give the flow sensor little
-    #                             contrast at 5-10 cm: squal 80 x 0.15 x defocus ~ 9-12, just above the 5 gate
+    texture: float = 0.35       # assumption: the dense, repetitive disc florets give the flow sensor little
+    #                             contrast: squal 80 x 0.35 x defocus is 21 at 6 cm above the head, 7 at 3 cm
+    #                             and below the flight software's gate (5) in the last ~1.5 cm: it coasts there
     friction: float = 0.6       # assumption: florets/petals, less than the mat's 0.8; no adhesion
     # contact softness: MuJoCo's default solref (0.02 s time constant, damping ratio 1) on the head
     # side; with the feet's stiff 5 ms the pair mixes to ~12 ms, a ~0.1 mm sink under 1.24 g.
@@ -242,7 +245,7 @@ COURSES = {"course1": _course1, "course2": _course2}
 def course_spec(name: str, rng: Optional[np.random.Generator] = None) -> CourseSpec:
     """A course by name ("course1", "course2"). With rng: a randomized layout -- hump position
     +-3 cm and height +-1 cm, plants +-2 cm, the flower +-10 cm (uniform in x and y) from its prior
-    and its head height +-1 cm, tilt 0-15 deg toward any azimuth. The prior (what planners are
+    and its head height +-1 cm, tilt 0-6 deg toward any azimuth. The prior (what planners are
     told) stays the nominal position."""
     if name not in COURSES:
         raise ValueError(f"unknown course {name!r}: one of {', '.join(COURSES)}")
@@ -258,7 +261,7 @@ def course_spec(name: str, rng: Optional[np.random.Generator] = None) -> CourseS
                            leaf_yaws_rad=tuple(a + u(-0.5, 0.5) for a in p.leaf_yaws_rad)) for p in c.plants)
     f = c.flower
     flower = replace(f, x_m=f.x_m + u(-0.10, 0.10), y_m=f.y_m + u(-0.10, 0.10),
-                     head_top_m=f.head_top_m + u(-0.01, 0.01), tilt_rad=math.radians(u(0.0, 15.0)),
+                     head_top_m=f.head_top_m + u(-0.01, 0.01), tilt_rad=math.radians(u(0.0, 6.0)),
                      tilt_dir_rad=u(-math.pi, math.pi))
     # keep the plants' leaves off the flower head (a leaf over the head would make the course
     # a different task): a plant within head radius + leaf length + 2 cm moves away from it

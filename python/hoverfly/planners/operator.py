@@ -18,7 +18,9 @@ then one event per line, in non-decreasing time (s from the start of the mission
              the commander's limits (`max_rate_cm_s`, `max_yaw_rate_deg_s`), over as many
              packets as that takes (rate-limited increments)
     hold     stick back to centre (all rates zero)
-    land     descend and land where it is
+    land     descend and land where it is (the commander's landing: land_speed_ms, touchdown detector)
+    disarm   cut the drive now (the operator's kill switch: on a flower, once the feet are down, so
+             the robot does not skate on the head while the touchdown detector waits its 0.25 s)
 
 Empty value fields count as 0. A bad line raises ScriptError("FILE:LINE: what is wrong").
 Packets go at rate_hz (1-50 Hz): the current stick (or increment) each packet, re-sent while the
@@ -36,8 +38,8 @@ from .base import FlowerPrior, Observation
 __all__ = ["OperatorPlanner", "ScriptEvent", "ScriptError", "parse_script", "HEADER", "COMMANDS"]
 
 HEADER = ("t_s", "command", "x", "y", "z", "yaw")
-COMMANDS = ("takeoff", "stick", "move", "hold", "land")
-MODE_TAKEOFF, MODE_FLYING, MODE_LANDED = 1, 2, 4
+COMMANDS = ("takeoff", "stick", "move", "hold", "land", "disarm")
+MODE_DISARMED, MODE_TAKEOFF, MODE_FLYING, MODE_LANDED = 0, 1, 2, 4
 # the commander's defaults (commander.c: max_rate_ms 0.3, max_yaw_rate_rads 3.0); the operator
 # stays inside them so what it sends is what the flight software does
 MAX_RATE_CM_S = 30.0
@@ -109,7 +111,7 @@ def parse_script(text: str, name: str = "<script>") -> List[ScriptEvent]:
                                 ("yaw", yaw, MAX_YAW_RATE_DEG_S)):
                 if abs(v) > lim + 1e-9:
                     raise ScriptError(f"{name}:{lineno}: {col}: stick {v:g} beyond the commander's limit {lim:.4g}")
-        if cmd in ("hold", "land") and any(vals):
+        if cmd in ("hold", "land", "disarm") and any(vals):
             raise ScriptError(f"{name}:{lineno}: {cmd} takes no values")
         events.append(ScriptEvent(t, cmd, x, y, z, yaw, lineno))
     if not header_seen:
@@ -154,6 +156,11 @@ class OperatorPlanner:
         if e.command == "takeoff":
             self._landing = False
             return [{"request": "takeoff", "target_m": [0.0, 0.0, e.z / 100.0]}]
+        if e.command == "disarm":
+            self._landing = True
+            self._stick = [0.0] * 4
+            self._pending = [0.0] * 4
+            return [{"request": "disarm"}]
         if e.command == "land":
             self._landing = True
             self._stick = [0.0] * 4
@@ -194,7 +201,7 @@ class OperatorPlanner:
             self._i += 1
         mode = int(obs.state["cmd.mode"])
         if self._landing:
-            if mode == MODE_LANDED and self._i >= len(self.events):
+            if mode in (MODE_LANDED, MODE_DISARMED) and self._i >= len(self.events):
                 self.done = True
             return cmds
         if mode == MODE_FLYING:  # the commander takes operator increments only when flying
