@@ -19,6 +19,9 @@
     hoverfly estimate-attitude IN.npz OUT.npz           the C attitude filter over an IMU recording
     hoverfly validate broad DIR [--json]                BROAD trials: ours, the paper's, VQF, ahrs Mahony/Madgwick
     hoverfly validate tinysense DIR [--json]            a TinySense Crazyflie flight: altitude, forward velocity
+    hoverfly mission COURSE --planner operator|auto [--script FILE] [--runs N --seed S] [--plots DIR] [--json]
+                                                        an obstacle course to the sunflower (docs/missions.md)
+    hoverfly teleop COURSE [--keys FILE]                fly the twin live from the keyboard
     hoverfly version
 """
 
@@ -254,6 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     _analysis_commands.add_parsers(sub)
     # --- end real data ---
+
+    # --- missions: obstacle courses, operator flights, teleop (hoverfly/mission.py, teleop.py) ---
+    from . import mission as _mission
+
+    _mission.add_parser(sub)
+    # --- end missions ---
 
     p = sub.add_parser("version", help="print the version")
     p.set_defaults(func=_cmd_version)

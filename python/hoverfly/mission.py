@@ -728,3 +728,114 @@ def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int =
     return MissionResult(course=course, flight=flight, seed=seed, planner=type(planner).__name__,
                          wall_s=_time.perf_counter() - wall0, planner_updates=computer.updates,
                          commands_sent=computer.commands_sent, flower_pos_m=course.flower.pos_m, **j)
+
+
+# ---------------------------------------------------------------------------------------------
+# batches, the command line
+# ---------------------------------------------------------------------------------------------
+def fly_batch(course: str, make_planner: Any, runs: int, seed: int = 0, **kwargs: Any) -> Dict[str, Any]:
+    """Fly `runs` randomized courses (run i: layout from np.random.default_rng([seed, i]), the
+    simulator's seed seed * 1000 + i) with a fresh planner from make_planner() each. Returns
+    success_rate, landing_error_rms_cm (over the runs that landed on the head), the RMS over every
+    run that touched down, runs, failures by cause, and the mean wall time per mission."""
+    if runs < 1:
+        raise ValueError(f"--runs must be at least 1, got {runs}")
+    results = []
+    for i in range(runs):
+        spec = course_spec(course, np.random.default_rng([seed, i]))
+        results.append(fly_mission(spec, make_planner(), seed=seed * 1000 + i, **kwargs))
+    ok = [r for r in results if r.success]
+    down = [r for r in results if r.touched_down]
+    failures: Dict[str, int] = {}
+    for r in results:
+        if r.failure:
+            failures[r.failure] = failures.get(r.failure, 0) + 1
+    rms = lambda rs: float(math.sqrt(np.mean([r.landing_error_cm ** 2 for r in rs]))) if rs else None  # noqa: E731
+    return dict(course=course, planner=results[0].planner, runs=runs, seed=seed,
+                success_rate=len(ok) / runs, landing_error_rms_cm=rms(ok),
+                landing_error_rms_touched_down_cm=rms(down), failures=failures,
+                wall_s_per_mission=float(np.mean([r.wall_s for r in results])),
+                results=[r.as_dict() for r in results])
+
+
+def _planner_factory(args: Any):
+    if args.planner == "operator":
+        if not args.script:
+            raise ValueError("--planner operator needs --script FILE (e.g. missions/course1_operator.csv)")
+        from .planners.operator import OperatorPlanner
+
+        OperatorPlanner.from_file(args.script, args.rate_hz)  # parse once: a bad line fails before any flight
+        return lambda: OperatorPlanner.from_file(args.script, args.rate_hz)
+    if args.script:
+        raise ValueError("--script is for --planner operator")
+    try:
+        from .planners.auto import AutoPlanner  # type: ignore
+    except ImportError as e:
+        raise ValueError(f"--planner auto: the onboard planner is not built in this tree (hoverfly.planners.auto: {e})") from None
+    return AutoPlanner
+
+
+def add_parser(sub: Any) -> None:
+    """Register `hoverfly mission` (and `hoverfly teleop`) on the CLI's subparsers."""
+    p = sub.add_parser("mission", help="fly an obstacle course to the sunflower (operator script or onboard planner)")
+    p.add_argument("course", choices=list(COURSES))
+    p.add_argument("--planner", choices=["operator", "auto"], default="operator")
+    p.add_argument("--script", help="operator script (missions/*.csv; docs/missions.md)")
+    p.add_argument("--rate-hz", type=float, default=20.0, help="operator packet rate, 1-50 Hz (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--runs", type=int, default=None, help="fly N randomized courses, report the success rate")
+    p.add_argument("--stack", choices=["paper", "hoverfly"], default="hoverfly")
+    p.add_argument("--plots", metavar="DIR", help="desired / estimated / measured figures (Fig. 9D/F)")
+    p.add_argument("--json", action="store_true", help="print the result dict")
+    p.set_defaults(func=from_args)
+    from . import teleop
+
+    teleop.add_parser(sub)
+
+
+def from_args(args: Any) -> int:
+    import json
+    import sys
+
+    make = _planner_factory(args)
+    if args.runs is not None:
+        summary = fly_batch(args.course, make, args.runs, args.seed, stack=args.stack)
+        if args.json:
+            json.dump(summary, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+            return 0
+        e = summary["landing_error_rms_cm"]
+        print(f"{args.course}, {summary['planner']}, {args.runs} randomized runs from seed {args.seed}: "
+              f"success_rate {summary['success_rate']:.2f}, landing_error_rms_cm "
+              f"{'n/a' if e is None else f'{e:.2f}'}, failures {summary['failures'] or 'none'}, "
+              f"{summary['wall_s_per_mission']:.1f} s wall per mission")
+        return 0
+    r = fly_mission(args.course, make(), seed=args.seed, stack=args.stack)
+    if args.plots:
+        from .plots import plot_flight
+
+        t0 = float(r.flight.time_s[int(np.argmax(r.flight.mode >= 1))])
+        for f in plot_flight(r.flight, args.plots, f"{args.course}_{args.planner}_seed{args.seed}", takeoff_s=t0,
+                             title=f"{args.course}, {args.planner}, seed {args.seed}: "
+                                   f"{'landed on the head' if r.success else r.failure}"):
+            print(f"wrote {f}", file=sys.stderr)
+    if args.json:
+        json.dump(r.as_dict(), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(f"{args.course} ({args.planner}, seed {args.seed}): "
+          f"{'LANDED on the head and still' if r.success else 'FAILED: ' + str(r.failure)}; "
+          f"landing error {r.landing_error_cm:.1f} cm, time {r.time_s:.1f} s (paper {r.course.paper_time_s:.0f} s), "
+          f"path {r.path_length_m:.2f} m, closest obstacle {r.min_clearance_mm:.0f} mm, "
+          f"{r.wall_s:.1f} s wall")
+    return 0 if r.success else 1
+
+
+if __name__ == "__main__":  # python -m hoverfly.mission write-scenes
+    import sys
+
+    if sys.argv[1:] == ["write-scenes"]:
+        for p in write_scenes():
+            print(f"wrote {p}")
+        raise SystemExit(0)
+    raise SystemExit("usage: python -m hoverfly.mission write-scenes")
