@@ -50,7 +50,7 @@ import numpy as np
 from .planners.base import OBSERVED_STATE, FlowerPrior, Observation, Planner
 
 __all__ = ["CourseSpec", "Hump", "Plant", "Sunflower", "Pad", "MissionResult", "COURSES",
-           "course_spec", "fly_mission", "fly_batch", "scene_xml", "STILL_SPEED_MS",
+           "course_spec", "fly_mission", "fly_batch", "scene_xml", "surface_below", "terrain_following", "STILL_SPEED_MS",
            "STILL_RATE_RADS", "STILL_WINDOW_S", "REST_TOL_M"]
 
 # "Still": the robot is at rest, not sliding or rocking on the head. 1 cm/s is ~10x the truth
@@ -728,6 +728,53 @@ def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int =
     return MissionResult(course=course, flight=flight, seed=seed, planner=type(planner).__name__,
                          wall_s=_time.perf_counter() - wall0, planner_updates=computer.updates,
                          commands_sent=computer.commands_sent, flower_pos_m=course.flower.pos_m, **j)
+
+
+def surface_below(course: CourseSpec, pos_m: np.ndarray, stride: int = 1) -> Tuple[np.ndarray, List[str]]:
+    """Truth: the height of each position above the first scene surface straight below it (m)
+    and that surface's geom name -- what "height above what is below" means for the altitude
+    filter (its ToF looks along the body axis; at the course's tilts of a few degrees the two
+    differ by well under a millimetre on flat parts)."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(scene_xml(course))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    pos = np.asarray(pos_m, dtype=float)[::stride]
+    h = np.full(len(pos), np.nan)
+    names: List[str] = []
+    gid = np.zeros(1, dtype=np.int32)
+    down = np.array([0.0, 0.0, -1.0])
+    for i, p in enumerate(pos):
+        dist = mujoco.mj_ray(m, d, p, down, None, 1, -1, gid)
+        h[i] = dist if dist >= 0 else np.nan
+        names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(gid[0])) if dist >= 0 else "")
+    return h, names
+
+
+def terrain_following(result: "MissionResult", geom_prefix: str = "hump") -> Dict[str, Any]:
+    """How the robot held its height over a course element while the operator held the altitude
+    setpoint: the truth height of the CoM above the surface below (surface_below) against the
+    commander's height setpoint, and the altitude filter's estimate against that truth, over the
+    ticks whose surface below is `geom_prefix`* (and the robot FLYING). Sampled at 48 Hz."""
+    f = result.flight
+    stride = max(1, int(round(f.tick_hz / PATH_HZ)))
+    h, names = surface_below(result.course, f.pos_m, stride)
+    sp = f.sp_pos_m[::stride, 2]
+    est = f.estimates["alt.z_m"][::stride]
+    flying = f.estimates["cmd.mode"][::stride] == 2
+    over = np.array([n.startswith(geom_prefix) for n in names]) & flying
+    if not over.any():
+        return dict(ticks_over=0)
+    dev = h[over] - sp[over]
+    err = est[over] - h[over]
+    return dict(ticks_over=int(over.sum()), seconds_over=float(over.sum() / PATH_HZ),
+                height_minus_setpoint_max_cm=float(100 * np.max(np.abs(dev))),
+                height_minus_setpoint_rms_cm=float(100 * np.sqrt(np.mean(dev ** 2))),
+                estimate_minus_truth_max_cm=float(100 * np.max(np.abs(err))),
+                estimate_minus_truth_rms_cm=float(100 * np.sqrt(np.mean(err ** 2))),
+                surface_steps=int(f.estimates["alt.surface_steps"][-1]),
+                truth_z_max_cm=float(100 * np.max(f.pos_m[::stride][over, 2])))
 
 
 # ---------------------------------------------------------------------------------------------
