@@ -166,6 +166,17 @@ def test_batch_reports_rates_and_causes():
     assert s["results"][0]["flower_pos_m"] != s["results"][1]["flower_pos_m"]
 
 
+def test_mission_cli_runs_json():
+    p = subprocess.run([sys.executable, "-m", "hoverfly", "mission", "course2", "--planner", "operator",
+                        "--script", str(SCRIPTS["course2"]), "--runs", "2", "--seed", "1", "--json"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    for k in ("success_rate", "landing_error_rms_cm", "runs", "failures"):
+        assert k in d
+    assert d["runs"] == 2 and len(d["results"]) == 2
+
+
 def test_teleop_key_feed_without_a_tty(tmp_path):
     keys = tmp_path / "keys.txt"
     keys.write_text("# take off, five presses forward (2 cm each), land, quit\n"

@@ -29,7 +29,7 @@ simulator's truth afterwards (docs/missions.md, "Outcome"):
 - time_s: take-off request to touchdown (the first tick from which the robot stays at rest on
   whatever it landed on); path_length_m: the CoM's path (truth, at 48 Hz) from take-off to
   touchdown;
-- failure: the first cause of "crash" (the flight software's fault or a tilt past 60 deg),
+- failure: the first cause of "no_takeoff" (never rose 1 cm off the pad), "crash" (the flight software's fault or a tilt past 60 deg),
   "collision" (the robot's envelope, a cylinder around its wing tips and feet, intersects a plant,
   a stem or the curved obstacle while airborne -- the plant only has contacts at the feet, so a
   brush with a leaf does not stop it: the envelope check scores it), "timeout" (still airborne
@@ -661,7 +661,9 @@ def _judge(course: CourseSpec, robot: Any, flight: Any) -> Dict[str, Any]:
     clearance, hit, hit_t = _collision_check(course, robot, flight, i_end + 1)
     crashed = bool(np.any(flight.fault[i_start:] != 0)) or bool(np.any(tilt_deg[i_start:] > 60.0))
     touched_down = i_touch is not None
-    if crashed:
+    if not len(lifted):
+        failure = "no_takeoff"
+    elif crashed:
         failure = "crash"
     elif hit is not None:
         failure = "collision"
@@ -875,7 +877,7 @@ def from_args(args: Any) -> int:
           f"landing error {r.landing_error_cm:.1f} cm, time {r.time_s:.1f} s (paper {r.course.paper_time_s:.0f} s), "
           f"path {r.path_length_m:.2f} m, closest obstacle {r.min_clearance_mm:.0f} mm, "
           f"{r.wall_s:.1f} s wall")
-    return 0 if r.success else 1
+    return 0  # a flight that ran is a result, whatever its outcome; bad input exits 1 (cli.py)
 
 
 if __name__ == "__main__":  # python -m hoverfly.mission write-scenes
