@@ -134,6 +134,26 @@ def test_bad_script_on_the_command_line(tmp_path):
     assert len(lines) == 1 and f"{bad}:4:" in lines[0] and "fly" in lines[0]
 
 
+@pytest.mark.parametrize("rate_hz", [2.0, 50.0])
+def test_increments_are_delivered_rate_limited(rate_hz):
+    # A 12 cm forward / 3 cm up / 30 deg increment, at 2 Hz and at 50 Hz packets: the commander's
+    # setpoint ends exactly that far from where it was (bound 1 mm / 0.5 deg: float32 integration
+    # of the rates over the ticks), and no packet's rate exceeds the commander's limits (0.3 m/s,
+    # 3 rad/s), so what was sent is what the flight software did.
+    text = "t_s,command,x,y,z,yaw\n0.5,takeoff,,,6,\n3.0,move,12,0,3,30\n"
+    planner = OperatorPlanner(parse_script(text), rate_hz=rate_hz)
+    r = M.fly_mission("course1", planner, seed=0, duration_s=5.5, record=["cmd.operator_rate"])
+    f = r.flight
+    i0 = int(np.searchsorted(f.time_s, 2.9))
+    sp, yaw = f.sp_pos_m, f.sp_yaw_rad
+    assert abs((sp[-1, 0] - sp[i0, 0]) - 0.12) < 1e-3 and abs((sp[-1, 2] - sp[i0, 2]) - 0.03) < 1e-3
+    assert abs(math.degrees(yaw[-1] - yaw[i0]) - 30.0) < 0.5
+    op = f.estimates["cmd.operator_rate"]
+    assert np.all(np.abs(op[:, :3]) <= 0.3 + 1e-6) and np.all(np.abs(op[:, 3]) <= 3.0 + 1e-6)
+    # at 50 Hz the 12 cm needs the full 0.3 m/s for 0.4 s; at 2 Hz one 0.24 m/s packet does it
+    assert abs(np.max(op[:, 0]) - (0.3 if rate_hz == 50.0 else 0.24)) < 1e-6
+
+
 def test_the_planner_sees_only_the_flight_software_and_its_inputs():
     # A spy planner: every Observation holds exactly the documented fields, its state only the
     # flight software's own fields (OBSERVED_STATE, all real hf_flight_t names), and its ToF
