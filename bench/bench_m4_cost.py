@@ -60,6 +60,11 @@ def main() -> int:
           f"{w['flight_step'] + w['recorder']}; ToF + flow + flush (blocks of {c.get('block_ticks')} ticks, "
           f"{c.get('count')} such ticks): max {c['max_instructions']} (step {c.get('flight_step')}, recorder "
           f"{c.get('recorder')}, snapshot {c.get('snapshot')})")
+    sw = r.get("short_block_streams_worst_tick")
+    if sw:
+        print(f"worst tick of the {sw['block_ticks']}-tick-block stream: {sw['instructions']} (tick {sw['tick']}, "
+              f"step {sw['flight_step']}, recorder {sw['recorder']}, ToF {sw['tof']}, flow {sw['flow']}, "
+              f"recorder events {sw['recorder_events']})")
     print(f"{'stage':<18}{'mean':>8}{'max':>7}{'worst tick':>12}")
     for name, v in r["stages"].items():
         print(f"{name:<18}{v['mean']:>8.1f}{v['max']:>7}{v['worst_tick']:>12}")

@@ -386,12 +386,20 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
     # block or copy a snapshot are counted as flushes here too: rec_events 1 seal, 2 open, 4
     # snapshot.)
     co_best = (None, -1, None)
+    short_worst = (-1, None)  # the worst tick of any kind in the short-block streams
     for bt in (47, 48, 49):
         rc = m4.RecorderConfig(**{**s.recorder.__dict__, "block_ticks": bt, "block_bytes": 60000})
         s2 = m4.write_stream(workdir / f"co{bt}.bin", s.inputs, s.commands, s.params,
                              flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
         r2 = m4.run(workdir / f"co{bt}", s2, image="hf_m4.elf", build_dir=build_dir)
         t2 = r2.instructions(r2.step_counts) + r2.instructions(r2.rec_counts)
+        k_any = int(np.argmax(t2))
+        if int(t2[k_any]) > short_worst[0]:
+            short_worst = (int(t2[k_any]), {"tick": k_any, "block_ticks": bt, "instructions": int(t2[k_any]),
+                                            "flight_step": int(r2.instructions(r2.step_counts)[k_any]),
+                                            "recorder": int(r2.instructions(r2.rec_counts)[k_any]),
+                                            "tof": bool(tof[k_any]), "flow": bool(flow[k_any]),
+                                            "recorder_events": int(r2.rec_events[k_any])})
         sel = np.nonzero(tof & flow & (r2.rec_events & 7).astype(bool))[0]
         if len(sel) and t2[sel].max() > co_best[1]:
             k = sel[np.argmax(t2[sel])]
@@ -407,7 +415,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
     mark_overhead = float((stages.sum(axis=1) - total).mean())
 
     result = {
-        "instructions_per_tick": int(max(total.max(), co_best[1])),
+        "instructions_per_tick": int(max(total.max(), co_best[1], short_worst[0])),
         "mean_instructions_per_tick": round(float(total.mean()), 1),
         "worst_tick": {"tick": worst, "tof": bool(tof[worst]), "flow": bool(flow[worst]),
                        "recorder_flush": bool(flush[worst]), "recorder_events": int(prod.rec_events[worst]),
@@ -416,6 +424,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
         "recorder": {"mean": round(float(rec.mean()), 1), "max": int(rec.max())},
         "coincident_ticks": {"with_default_blocks": int(len(coincide)),
                              "max_instructions": co_best[1] if co_best[2] else None, **(co_best[2] or {})},
+        "short_block_streams_worst_tick": short_worst[1],
         "stages": stage_out,
         "stage_mark_overhead_instructions": round(mark_overhead, 1),
         "goal_instructions_per_tick": 3000,

@@ -120,6 +120,8 @@ typedef struct {
     bool snap_pending;
     uint32_t snap_blk, snap_done, snap_len, snap_crc;
     uint32_t blocks_since_snap;
+    /* ticks a due snapshot CRC chunk / block seal has waited (ToF or flow on them) */
+    uint32_t snap_deferred, close_deferred;
     /* events queued for the next tick */
     uint8_t n_events;
     uint8_t ev_code[HF_REC_MAX_EVENTS];

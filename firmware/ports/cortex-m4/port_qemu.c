@@ -178,8 +178,9 @@ int hf_port_start(void) {
         hf_port_read_command(&cmd);
         memset(&out, 0, sizeof out);
         for (int i = 0; i < HF_STAGE_COUNT; ++i) hf_stage_stamp[i] = 0xFFFFFFFFu; /* not reached */
-        const bool open0 = g_rec.open, snap0 = g_rec.snap_pending;
-        const uint32_t seq0 = g_rec.seq;
+        const bool open0 = g_rec.open;
+        const uint32_t seq0 = g_rec.seq, nblocks0 = g_rec.nblocks + g_rec.evicted_blocks, blk0 = g_rec.blk,
+                       snap_done0 = g_rec.snap_pending ? g_rec.snap_done : 0xFFFFFFFFu;
         uint32_t c0 = SYST_CVR;
         hf_flight_step(&g_flight, &in, &cmd, &out);
         uint32_t c1 = SYST_CVR;
@@ -189,8 +190,10 @@ int hf_port_start(void) {
         g_cost[1] = cm4_systick_elapsed(c1, c2);
         /* what the recorder did this tick: 1 sealed a data block (the "flush"), 2 opened one,
          * 4 copied a snapshot, 8 advanced a snapshot's CRC */
-        g_cost[2] = rec ? ((!g_rec.open ? 1u : 0u) | (!open0 ? 2u : 0u) | (g_rec.seq - seq0 >= 2u ? 4u : 0u) |
-                           (snap0 ? 8u : 0u))
+        const bool sealed = g_rec.nblocks + g_rec.evicted_blocks != nblocks0;
+        g_cost[2] = rec ? ((sealed ? 1u : 0u) | (!open0 || g_rec.blk != blk0 ? 2u : 0u) |
+                           (g_rec.seq - seq0 >= 2u ? 4u : 0u) |
+                           (snap_done0 != 0xFFFFFFFFu && (!g_rec.snap_pending || g_rec.snap_done != snap_done0) ? 8u : 0u))
                         : 0u;
         if (HF_M4_PROFILED) {
             hf_stage_stamp[HF_STAGE_RECORDER] = c1;

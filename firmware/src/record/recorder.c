@@ -11,6 +11,8 @@
 #define REC_HDR 12u          /* magic, type, version, seq, n_ticks, payload_len */
 #define REC_STATE 56u        /* a data block's state header (the decoder's starting point) */
 #define REC_TICK_MAX 256u    /* bytes one tick can add at most (every escape, a full command) */
+#define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk may wait for a tick
+                                with no ToF sample and no flow frame (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define RICE_ESC 24u         /* unary length that announces a raw 32-bit value */
@@ -152,7 +154,8 @@ static uint32_t align4(uint32_t n) { return (n + 3u) & ~3u; }
 
 static uint32_t params_block_bytes(void) { return REC_HDR + align4(40u + (uint32_t)sizeof(hf_flight_params_t)) + 4u; }
 static uint32_t data_need(const hf_recorder_config_t *c) {
-    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + REC_TICK_MAX + 8u + 4u;
+    /* the block closes after the tick that fills it, or up to REC_DEFER_MAX ticks later */
+    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + REC_DEFER_MAX) * REC_TICK_MAX + 8u + 4u;
 }
 static uint32_t snap_need(void) { return REC_HDR + REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t)) + 4u; }
 
@@ -377,7 +380,7 @@ bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_record
     if (!mem || !c || !f || ((uintptr_t)mem & 3u) != 0u) return false;
     /* a block's payload length is a u16: block_bytes plus the state header and one tick's worst case */
     if (c->season > HF_REC_SEASON_MAX || c->block_bytes < 64u ||
-        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - REC_TICK_MAX - 16u || c->block_ticks == 0u ||
+        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + REC_DEFER_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
         (c->snapshot_chunk & 3u) != 0u || (c->snapshot_every > 0u && c->snapshot_chunk == 0u))
         return false;
     if (!(c->gyro_lsb_rads > 0.0f) || !(c->acc_lsb_ms2 > 0.0f) || !(c->tof_lsb_m > 0.0f)) return false;
@@ -603,7 +606,19 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (!r->ok || !in) return;
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
-    if (r->snap_pending) snapshot_crc_step(r, r->cfg.snapshot_chunk);
+    /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
+     * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
+     * flow frame, whose processing makes those the flight software's heaviest ticks; at most
+     * REC_DEFER_MAX ticks (the sensors' rates leave a free tick within two). */
+    const bool busy = in->tof_new || in->flow_new;
+    if (r->snap_pending) {
+        if (!busy || r->snap_deferred >= REC_DEFER_MAX) {
+            snapshot_crc_step(r, r->cfg.snapshot_chunk);
+            r->snap_deferred = 0u;
+        } else {
+            r->snap_deferred++;
+        }
+    }
     if (!r->open) open_data_block(r);
 
     /* what is unusual about this tick */
@@ -761,7 +776,17 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     r->n_ticks++;
     r->tick_index++;
     uint32_t bytes = r->wp - (r->blk + REC_HDR) + ((r->nbits + 7u) >> 3);
-    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) close_data_block(r);
+    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
+        /* full: seal it (a snapshot after it when one is due) and open the next block now, or
+         * on the next tick without a ToF sample or flow frame (data_need has room for that) */
+        if (!busy || r->close_deferred >= REC_DEFER_MAX) {
+            close_data_block(r);
+            open_data_block(r);
+            r->close_deferred = 0u;
+        } else {
+            r->close_deferred++;
+        }
+    }
 }
 
 void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
