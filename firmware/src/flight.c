@@ -100,6 +100,24 @@ static void reinit_estimators(hf_flight_t *f) {
     f->has_last_flow = false;
 }
 
+/* One flow frame: the gyro integral over its window (shifted by the latency), the measurement,
+ * the lateral update. Everything about the frame itself comes with its own time stamps; the
+ * attitude, height and vertical velocity are the tick's. */
+static void flow_frame(hf_flight_t *f, uint32_t flow_t_us, int16_t dx, int16_t dy, uint8_t squal, bool on_ground,
+                       hf_quat_t q_imu) {
+    const hf_flight_params_t *p = &f->params;
+    if (f->has_last_flow && !on_ground) {
+        uint32_t lat_us = (uint32_t)(hf_clampf(p->flow.latency_s, 0.0f, 0.05f) * 1e6f + 0.5f); /* rounded */
+        float window = (float)(int32_t)(flow_t_us - f->last_flow_t_us) * 1e-6f;
+        hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, flow_t_us - lat_us);
+        f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, dx, dy, squal, window, w_int,
+                                       f->att.rate_rads, f->alt.z_m, q_imu);
+        hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
+    }
+    f->last_flow_t_us = flow_t_us;
+    f->has_last_flow = true;
+}
+
 static bool state_finite(const hf_flight_t *f) {
     return hf_q_isfinite(f->att.q) && hf_isfinitef(f->alt.z_m) && hf_isfinitef(f->alt.zdot_ms) &&
            hf_isfinitef(f->lat.v_ms[0]) && hf_isfinitef(f->lat.v_ms[1]) && hf_isfinitef(f->lat.pos_m[0]) &&
@@ -215,17 +233,25 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
+    /* A flow frame that arrives with a ToF sample is processed on the next tick, so no tick
+     * carries both measurement updates (the bounded work per tick, docs/firmware-port.md): its
+     * window and gyro integral come from its own time stamps and are the same; the update uses
+     * that tick's attitude, height and velocity (the filter's state is one tick on) */
+    if (f->flow_pending) {
+        f->flow_pending = false;
+        flow_frame(f, f->pending_flow_t_us, f->pending_flow_dx, f->pending_flow_dy, f->pending_flow_squal,
+                   on_ground, q_imu);
+    }
     if (in->flow_new) {
-        if (f->has_last_flow && !on_ground) {
-            uint32_t lat_us = (uint32_t)(hf_clampf(p->flow.latency_s, 0.0f, 0.05f) * 1e6f + 0.5f); /* rounded */
-            float window = (float)(int32_t)(in->flow_t_us - f->last_flow_t_us) * 1e-6f;
-            hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, in->flow_t_us - lat_us);
-            f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, in->flow_dx, in->flow_dy,
-                                           in->flow_squal, window, w_int, f->att.rate_rads, f->alt.z_m, q_imu);
-            hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
+        if (in->tof_new) {
+            f->flow_pending = true;
+            f->pending_flow_t_us = in->flow_t_us;
+            f->pending_flow_dx = in->flow_dx;
+            f->pending_flow_dy = in->flow_dy;
+            f->pending_flow_squal = in->flow_squal;
+        } else {
+            flow_frame(f, in->flow_t_us, in->flow_dx, in->flow_dy, in->flow_squal, on_ground, q_imu);
         }
-        f->last_flow_t_us = in->flow_t_us;
-        f->has_last_flow = true;
     }
     if (!on_ground) hf_lateral_integrate(&f->lat, dt);
 

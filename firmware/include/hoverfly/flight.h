@@ -106,6 +106,11 @@ typedef struct {
     uint8_t fault;
     bool has_last_t;
     bool has_last_flow;
+    /* a flow frame that came with a ToF sample, processed on the next tick (flight.c) */
+    bool flow_pending;
+    uint8_t pending_flow_squal;
+    int16_t pending_flow_dx, pending_flow_dy;
+    uint32_t pending_flow_t_us;
     /* External pose (nav_source 1): the latest sample as received, its capture time, the x/y
      * origin taken at the take-off request, the finite-difference velocity (low-passed), and the
      * IMU attitude the sample implies (ext_quat * conj(q_trim)) propagated to now with the

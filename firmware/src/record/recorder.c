@@ -608,9 +608,11 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (!cmd) cmd = &zero_cmd;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
      * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
-     * flow frame, whose processing makes those the flight software's heaviest ticks; at most
-     * REC_DEFER_MAX ticks (the sensors' rates leave a free tick within two). */
-    const bool busy = in->tof_new || in->flow_new;
+     * flow frame, whose processing makes those the flight software's heaviest ticks, or follows
+     * a tick with both (hf_flight_step processes that flow frame then); at most REC_DEFER_MAX
+     * ticks (the sensors' rates leave a free tick within two). */
+    const bool busy = in->tof_new || in->flow_new || r->tof_flow_prev;
+    r->tof_flow_prev = in->tof_new && in->flow_new;
     if (r->snap_pending) {
         if (!busy || r->snap_deferred >= REC_DEFER_MAX) {
             snapshot_crc_step(r, r->cfg.snapshot_chunk);

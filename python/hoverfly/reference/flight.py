@@ -170,6 +170,12 @@ class Flight:
         self.fault = FAULT_NONE
         self.has_last_t = False
         self.has_last_flow = False
+        # a flow frame that came with a ToF sample, processed on the next tick
+        self.flow_pending = False
+        self.pending_flow_squal = 0
+        self.pending_flow_dx = 0
+        self.pending_flow_dy = 0
+        self.pending_flow_t_us = 0
         # external pose (nav_source 1; flight.c)
         self.ext_pos_m = [0.0, 0.0, 0.0]
         self.ext_quat = (0.0, 0.0, 0.0, 0.0)
@@ -198,6 +204,19 @@ class Flight:
         self.alt = Altitude.init(self.p.altitude)
         self.lat = Lateral.init(self.p.lateral)
         self.has_last_flow = False
+
+    def _flow_frame(self, flow_t_us: int, dx: int, dy: int, squal: int, on_ground: bool, q_imu) -> None:
+        """flow_frame in flight.c: the frame's gyro integral, measurement and lateral update."""
+        p = self.p
+        if self.has_last_flow and not on_ground:
+            lat_us = m.seconds_to_us_round(m.clampf(p.flow.latency_s, 0.0, 0.05))
+            window = m.us_diff_s(flow_t_us, self.last_flow_t_us)
+            w_int = self.gyro_hist.integrate(m.u32(self.last_flow_t_us - lat_us), m.u32(flow_t_us - lat_us))
+            self.flow_meas = flow_measure(p.flow, p.cal, dx, dy, squal, window, w_int,
+                                          self.att.rate_rads, self.alt.z_m, q_imu, trig=self.flow_trig)
+            self.lat.update(self.flow_meas, q_imu, self.alt.zdot_ms)
+        self.last_flow_t_us = flow_t_us
+        self.has_last_flow = True
 
     def _state_finite(self) -> bool:
         fin = m.isfinite
@@ -287,16 +306,20 @@ class Flight:
             self.lat.reset(self.lat.pos_m[0], self.lat.pos_m[1])  # velocity 0, position kept
         else:
             self.lat.predict(dt, m.div(thrust_axis[0] * thrust_prev, mass), m.div(thrust_axis[1] * thrust_prev, mass))
+        # a flow frame that arrives with a ToF sample is processed on the next tick (flight.c)
+        if self.flow_pending:
+            self.flow_pending = False
+            self._flow_frame(self.pending_flow_t_us, self.pending_flow_dx, self.pending_flow_dy,
+                             self.pending_flow_squal, on_ground, q_imu)
         if inp.flow_new:
-            if self.has_last_flow and not on_ground:
-                lat_us = m.seconds_to_us_round(m.clampf(p.flow.latency_s, 0.0, 0.05))
-                window = m.us_diff_s(inp.flow_t_us, self.last_flow_t_us)
-                w_int = self.gyro_hist.integrate(m.u32(self.last_flow_t_us - lat_us), m.u32(inp.flow_t_us - lat_us))
-                self.flow_meas = flow_measure(p.flow, p.cal, inp.flow_dx, inp.flow_dy, inp.flow_squal, window, w_int,
-                                              self.att.rate_rads, self.alt.z_m, q_imu, trig=self.flow_trig)
-                self.lat.update(self.flow_meas, q_imu, self.alt.zdot_ms)
-            self.last_flow_t_us = inp.flow_t_us
-            self.has_last_flow = True
+            if inp.tof_new:
+                self.flow_pending = True
+                self.pending_flow_t_us = inp.flow_t_us
+                self.pending_flow_dx = inp.flow_dx
+                self.pending_flow_dy = inp.flow_dy
+                self.pending_flow_squal = inp.flow_squal
+            else:
+                self._flow_frame(inp.flow_t_us, inp.flow_dx, inp.flow_dy, inp.flow_squal, on_ground, q_imu)
         if not on_ground:
             self.lat.integrate(dt)
 
