@@ -98,24 +98,36 @@ static void reinit_estimators(hf_flight_t *f) {
     hf_altitude_init(&f->alt, &f->params.altitude);
     hf_lateral_init(&f->lat, &f->params.lateral);
     f->has_last_flow = false;
+    f->flow_stage = 0u;
 }
 
-/* One flow frame: the gyro integral over its window (shifted by the latency), the measurement,
- * the lateral update. Everything about the frame itself comes with its own time stamps; the
- * attitude, height and vertical velocity are the tick's. */
-static void flow_frame(hf_flight_t *f, uint32_t flow_t_us, int16_t dx, int16_t dy, uint8_t squal, bool on_ground,
-                       hf_quat_t q_imu) {
+/* A flow frame is processed in two steps on consecutive ticks (the bounded work per tick,
+ * docs/firmware-port.md). 1: on its arrival tick (the next one when a ToF sample arrived too),
+ * the window since the previous frame and the gyro integral over it (shifted by the latency):
+ * both from the frames' own time stamps. 2: on the tick after, the measurement and the lateral
+ * update, with that tick's attitude, rate, height and vertical velocity. */
+static void flow_integrate(hf_flight_t *f, bool on_ground) {
     const hf_flight_params_t *p = &f->params;
+    const uint32_t t_us = f->pending_flow_t_us;
+    f->flow_stage = 0u;
     if (f->has_last_flow && !on_ground) {
         uint32_t lat_us = (uint32_t)(hf_clampf(p->flow.latency_s, 0.0f, 0.05f) * 1e6f + 0.5f); /* rounded */
-        float window = (float)(int32_t)(flow_t_us - f->last_flow_t_us) * 1e-6f;
-        hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, flow_t_us - lat_us);
-        f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, dx, dy, squal, window, w_int,
-                                       f->att.rate_rads, f->alt.z_m, q_imu);
-        hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
+        f->pending_flow_window_s = (float)(int32_t)(t_us - f->last_flow_t_us) * 1e-6f;
+        f->pending_flow_w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, t_us - lat_us);
+        f->flow_stage = 2u;
     }
-    f->last_flow_t_us = flow_t_us;
+    f->last_flow_t_us = t_us;
     f->has_last_flow = true;
+}
+
+static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+    const hf_flight_params_t *p = &f->params;
+    f->flow_stage = 0u;
+    if (on_ground) return;
+    f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, f->pending_flow_dx, f->pending_flow_dy,
+                                   f->pending_flow_squal, f->pending_flow_window_s, f->pending_flow_w_int,
+                                   f->att.rate_rads, f->alt.z_m, q_imu);
+    hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
 }
 
 static bool state_finite(const hf_flight_t *f) {
@@ -197,23 +209,39 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     hf_vec3_t thrust_axis = hf_q_body_z_in_world(f->q_thrust);
     bool on_ground = hf_commander_on_ground(&f->cmd);
 
+    /* --- the measurements' work: a flow frame's step (flow_integrate, flow_update) or a ToF
+     * sample, not both on one tick (docs/firmware-port.md: the bounded work per tick). A due flow
+     * step runs; a ToF sample waits for a tick without one (the next tick: a frame's two steps
+     * are consecutive, and a new frame's first step waits while a ToF sample is due). Each sample
+     * keeps its own time: the altitude update's lag is from it. */
+    const bool flow_step = f->flow_stage != 0u;
+    if (in->tof_new) {
+        f->tof_pending = true; /* a newer sample replaces one still waiting (faster than any ToF) */
+        f->pending_tof_t_us = in->tof_t_us;
+        f->pending_tof_distance_m = in->tof_distance_m;
+        f->pending_tof_reliability = in->tof_reliability;
+    }
+    const bool tof_now = f->tof_pending && !flow_step;
+    f->tick_work = (uint8_t)((flow_step ? 1u : 0u) | (tof_now ? 2u : 0u));
+
     /* --- altitude --- */
     HF_STAGE(HF_STAGE_ALTITUDE);
-    if (in->tof_new) {
-        f->tof_meas = hf_tof_measure(&p->tof, &f->tof_trig, in->tof_distance_m, p->cal.tof_offset_m,
-                                     in->tof_reliability, q_imu);
+    if (tof_now) {
+        f->tof_pending = false;
+        f->tof_meas = hf_tof_measure(&p->tof, &f->tof_trig, f->pending_tof_distance_m, p->cal.tof_offset_m,
+                                     f->pending_tof_reliability, q_imu);
         if (f->tof_meas.status == HF_TOF_REJECT_VALUE) f->nonfinite_inputs++;
     }
     bool resting = f->cmd.mode == HF_MODE_DISARMED || f->cmd.mode == HF_MODE_LANDED;
     if (resting) {
         /* on the gear, unpowered: the process model (thrust vs weight) does not hold; track the
          * reading */
-        if (in->tof_new && f->tof_meas.status == HF_TOF_OK) hf_altitude_reset(&f->alt, f->tof_meas.z_m);
+        if (tof_now && f->tof_meas.status == HF_TOF_OK) hf_altitude_reset(&f->alt, f->tof_meas.z_m);
         f->alt.zdot_ms = 0.0f;
     } else {
         hf_altitude_predict(&f->alt, dt, thrust_axis.z * thrust_prev / mass - HF_GRAVITY_MS2);
-        if (in->tof_new) {
-            float lag = (float)(int32_t)(in->t_us - in->tof_t_us) * 1e-6f;
+        if (tof_now) {
+            float lag = (float)(int32_t)(in->t_us - f->pending_tof_t_us) * 1e-6f;
             hf_altitude_update(&f->alt, &f->tof_meas, lag);
         }
         if (on_ground && f->alt.z_m < f->cmd.ground_z_m) {
@@ -233,24 +261,24 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
-    /* A flow frame that arrives with a ToF sample is processed on the next tick, so no tick
-     * carries both measurement updates (the bounded work per tick, docs/firmware-port.md): its
-     * window and gyro integral come from its own time stamps and are the same; the update uses
-     * that tick's attitude, height and velocity (the filter's state is one tick on) */
-    if (f->flow_pending) {
-        f->flow_pending = false;
-        flow_frame(f, f->pending_flow_t_us, f->pending_flow_dx, f->pending_flow_dy, f->pending_flow_squal,
-                   on_ground, q_imu);
+    /* the flow frame in flight: its second step, or its first when it had to wait */
+    if (f->flow_stage == 2u) {
+        flow_update(f, on_ground, q_imu);
+    } else if (f->flow_stage == 1u) {
+        flow_integrate(f, on_ground);
     }
     if (in->flow_new) {
-        if (in->tof_new) {
-            f->flow_pending = true;
-            f->pending_flow_t_us = in->flow_t_us;
-            f->pending_flow_dx = in->flow_dx;
-            f->pending_flow_dy = in->flow_dy;
-            f->pending_flow_squal = in->flow_squal;
-        } else {
-            flow_frame(f, in->flow_t_us, in->flow_dx, in->flow_dy, in->flow_squal, on_ground, q_imu);
+        /* a frame on the next tick already (faster than any optical-flow sensor's frame rate):
+         * the previous one is finished first */
+        if (f->flow_stage == 2u) flow_update(f, on_ground, q_imu);
+        f->pending_flow_t_us = in->flow_t_us;
+        f->pending_flow_dx = in->flow_dx;
+        f->pending_flow_dy = in->flow_dy;
+        f->pending_flow_squal = in->flow_squal;
+        f->flow_stage = 1u;
+        if (!flow_step && !tof_now) {
+            flow_integrate(f, on_ground);
+            f->tick_work |= 1u;
         }
     }
     if (!on_ground) hf_lateral_integrate(&f->lat, dt);

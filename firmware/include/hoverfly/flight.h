@@ -106,11 +106,21 @@ typedef struct {
     uint8_t fault;
     bool has_last_t;
     bool has_last_flow;
-    /* a flow frame that came with a ToF sample, processed on the next tick (flight.c) */
-    bool flow_pending;
+    /* the flow frame being processed over two ticks (flight.c): 0 none, 1 its gyro integral is
+     * due, 2 its measurement and lateral update are due */
+    uint8_t flow_stage;
     uint8_t pending_flow_squal;
     int16_t pending_flow_dx, pending_flow_dy;
     uint32_t pending_flow_t_us;
+    float pending_flow_window_s;
+    hf_vec3_t pending_flow_w_int;
+    /* a ToF sample waiting for a tick without a flow step (flight.c) */
+    bool tof_pending;
+    uint8_t pending_tof_reliability;
+    uint32_t pending_tof_t_us;
+    float pending_tof_distance_m;
+    uint8_t tick_work;         /* this tick's measurement work: 1 a flow frame's step, 2 a ToF sample
+                                  (the recorder keeps its own deferred work off such ticks) */
     /* External pose (nav_source 1): the latest sample as received, its capture time, the x/y
      * origin taken at the take-off request, the finite-difference velocity (low-passed), and the
      * IMU attitude the sample implies (ext_quat * conj(q_trim)) propagated to now with the

@@ -122,7 +122,6 @@ typedef struct {
     uint32_t blocks_since_snap;
     /* ticks a due snapshot CRC chunk / block seal has waited (ToF or flow on them) */
     uint32_t snap_deferred, close_deferred;
-    bool tof_flow_prev;         /* the previous tick had a ToF sample and a flow frame */
     /* events queued for the next tick */
     uint8_t n_events;
     uint8_t ev_code[HF_REC_MAX_EVENTS];

@@ -608,11 +608,11 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (!cmd) cmd = &zero_cmd;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
      * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
-     * flow frame, whose processing makes those the flight software's heaviest ticks, or follows
-     * a tick with both (hf_flight_step processes that flow frame then); at most REC_DEFER_MAX
-     * ticks (the sensors' rates leave a free tick within two). */
-    const bool busy = in->tof_new || in->flow_new || r->tof_flow_prev;
-    r->tof_flow_prev = in->tof_new && in->flow_new;
+     * flow frame (this function codes them), or where hf_flight_step worked on a measurement
+     * (tick_work: a flow frame's step or a ToF sample), or (for the seal below) whose own coding
+     * was long (a command change, events, raw samples): those are the heaviest ticks. At most
+     * REC_DEFER_MAX ticks (at 100 Hz flow and 30 Hz ToF a free tick comes within three). */
+    bool busy = in->tof_new || in->flow_new || (r->flight && r->flight->tick_work != 0u);
     if (r->snap_pending) {
         if (!busy || r->snap_deferred >= REC_DEFER_MAX) {
             snapshot_crc_step(r, r->cfg.snapshot_chunk);
@@ -652,6 +652,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         if (diff) flags |= F_CMD;
     }
     if (r->n_events) flags |= F_EVENT;
+    if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
 
     bw_t b;
     bw_load(&b, r);

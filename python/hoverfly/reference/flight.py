@@ -170,8 +170,16 @@ class Flight:
         self.fault = FAULT_NONE
         self.has_last_t = False
         self.has_last_flow = False
-        # a flow frame that came with a ToF sample, processed on the next tick
-        self.flow_pending = False
+        # the flow frame being processed over two ticks: 0 none, 1 integral due, 2 update due
+        self.flow_stage = 0
+        self.pending_flow_window_s = 0.0
+        self.pending_flow_w_int = (0.0, 0.0, 0.0)
+        # a ToF sample waiting for a tick without a flow step; this tick's measurement work
+        self.tof_pending = False
+        self.pending_tof_reliability = 0
+        self.pending_tof_t_us = 0
+        self.pending_tof_distance_m = 0.0
+        self.tick_work = 0
         self.pending_flow_squal = 0
         self.pending_flow_dx = 0
         self.pending_flow_dy = 0
@@ -204,19 +212,31 @@ class Flight:
         self.alt = Altitude.init(self.p.altitude)
         self.lat = Lateral.init(self.p.lateral)
         self.has_last_flow = False
+        self.flow_stage = 0
 
-    def _flow_frame(self, flow_t_us: int, dx: int, dy: int, squal: int, on_ground: bool, q_imu) -> None:
-        """flow_frame in flight.c: the frame's gyro integral, measurement and lateral update."""
+    def _flow_integrate(self, on_ground: bool) -> None:
+        """flow_integrate in flight.c: step 1 of a flow frame, its window and gyro integral."""
         p = self.p
+        t_us = self.pending_flow_t_us
+        self.flow_stage = 0
         if self.has_last_flow and not on_ground:
             lat_us = m.seconds_to_us_round(m.clampf(p.flow.latency_s, 0.0, 0.05))
-            window = m.us_diff_s(flow_t_us, self.last_flow_t_us)
-            w_int = self.gyro_hist.integrate(m.u32(self.last_flow_t_us - lat_us), m.u32(flow_t_us - lat_us))
-            self.flow_meas = flow_measure(p.flow, p.cal, dx, dy, squal, window, w_int,
-                                          self.att.rate_rads, self.alt.z_m, q_imu, trig=self.flow_trig)
-            self.lat.update(self.flow_meas, q_imu, self.alt.zdot_ms)
-        self.last_flow_t_us = flow_t_us
+            self.pending_flow_window_s = m.us_diff_s(t_us, self.last_flow_t_us)
+            self.pending_flow_w_int = self.gyro_hist.integrate(m.u32(self.last_flow_t_us - lat_us), m.u32(t_us - lat_us))
+            self.flow_stage = 2
+        self.last_flow_t_us = t_us
         self.has_last_flow = True
+
+    def _flow_update(self, on_ground: bool, q_imu) -> None:
+        """flow_update in flight.c: step 2, the measurement and the lateral update (a tick later)."""
+        p = self.p
+        self.flow_stage = 0
+        if on_ground:
+            return
+        self.flow_meas = flow_measure(p.flow, p.cal, self.pending_flow_dx, self.pending_flow_dy,
+                                      self.pending_flow_squal, self.pending_flow_window_s, self.pending_flow_w_int,
+                                      self.att.rate_rads, self.alt.z_m, q_imu, trig=self.flow_trig)
+        self.lat.update(self.flow_meas, q_imu, self.alt.zdot_ms)
 
     def _state_finite(self) -> bool:
         fin = m.isfinite
@@ -277,23 +297,35 @@ class Flight:
         thrust_axis = m.q_body_z_in_world(self.q_thrust)
         on_ground = self.cmd.on_ground()
 
-        # --- altitude ---
+        # --- the measurements' work (flight.c): a flow frame's step or a ToF sample per tick; a
+        # ToF sample waits for a tick without a flow step
+        flow_step = self.flow_stage != 0
         if inp.tof_new:
-            self.tof_meas = tof_measure(p.tof, inp.tof_distance_m, p.cal.tof_offset_m, inp.tof_reliability, q_imu,
-                                        trig=self.tof_trig)
+            self.tof_pending = True
+            self.pending_tof_t_us = inp.tof_t_us
+            self.pending_tof_distance_m = inp.tof_distance_m
+            self.pending_tof_reliability = inp.tof_reliability
+        tof_now = self.tof_pending and not flow_step
+        self.tick_work = (1 if flow_step else 0) | (2 if tof_now else 0)
+
+        # --- altitude ---
+        if tof_now:
+            self.tof_pending = False
+            self.tof_meas = tof_measure(p.tof, self.pending_tof_distance_m, p.cal.tof_offset_m,
+                                        self.pending_tof_reliability, q_imu, trig=self.tof_trig)
             if self.tof_meas.status == TOF_REJECT_VALUE:
                 self.nonfinite_inputs += 1
         resting = self.cmd.mode in (MODE_DISARMED, MODE_LANDED)
         if resting:
             # on the gear, unpowered: the process model (thrust vs weight) does not hold; track
             # the reading
-            if inp.tof_new and self.tof_meas.status == TOF_OK:
+            if tof_now and self.tof_meas.status == TOF_OK:
                 self.alt.reset(self.tof_meas.z_m)
             self.alt.zdot_ms = 0.0
         else:
             self.alt.predict(dt, m.div(thrust_axis[2] * thrust_prev, mass) - m.GRAVITY_MS2)
-            if inp.tof_new:
-                lag = m.us_diff_s(inp.t_us, inp.tof_t_us)
+            if tof_now:
+                lag = m.us_diff_s(inp.t_us, self.pending_tof_t_us)
                 self.alt.update(self.tof_meas, lag)
             if on_ground and self.alt.z_m < self.cmd.ground_z_m:
                 # spinning up on the gear: the floor pushes back but never pulls
@@ -306,20 +338,23 @@ class Flight:
             self.lat.reset(self.lat.pos_m[0], self.lat.pos_m[1])  # velocity 0, position kept
         else:
             self.lat.predict(dt, m.div(thrust_axis[0] * thrust_prev, mass), m.div(thrust_axis[1] * thrust_prev, mass))
-        # a flow frame that arrives with a ToF sample is processed on the next tick (flight.c)
-        if self.flow_pending:
-            self.flow_pending = False
-            self._flow_frame(self.pending_flow_t_us, self.pending_flow_dx, self.pending_flow_dy,
-                             self.pending_flow_squal, on_ground, q_imu)
+        # a flow frame over two ticks (flight.c): its second step, or its first when a ToF sample
+        # came with it
+        if self.flow_stage == 2:
+            self._flow_update(on_ground, q_imu)
+        elif self.flow_stage == 1:
+            self._flow_integrate(on_ground)
         if inp.flow_new:
-            if inp.tof_new:
-                self.flow_pending = True
-                self.pending_flow_t_us = inp.flow_t_us
-                self.pending_flow_dx = inp.flow_dx
-                self.pending_flow_dy = inp.flow_dy
-                self.pending_flow_squal = inp.flow_squal
-            else:
-                self._flow_frame(inp.flow_t_us, inp.flow_dx, inp.flow_dy, inp.flow_squal, on_ground, q_imu)
+            if self.flow_stage == 2:  # a frame on the next tick already: finish the previous one
+                self._flow_update(on_ground, q_imu)
+            self.pending_flow_t_us = inp.flow_t_us
+            self.pending_flow_dx = inp.flow_dx
+            self.pending_flow_dy = inp.flow_dy
+            self.pending_flow_squal = inp.flow_squal
+            self.flow_stage = 1
+            if not flow_step and not tof_now:
+                self._flow_integrate(on_ground)
+                self.tick_work |= 1
         if not on_ground:
             self.lat.integrate(dt)
 
