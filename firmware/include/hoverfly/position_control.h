@@ -35,6 +35,9 @@ typedef struct {
     hf_quat_t q_des;
     bool saturated;
     float sin_max_tilt, cos_max_tilt; /* of p.max_tilt_rad, computed once at init */
+    /* sin and cos of half the yaw setpoint yaw_sp_rad, recomputed only when the setpoint's bits
+     * change (it is constant while hovering: ~75 instructions a tick on the M4) */
+    float yaw_sp_rad, sin_half_yaw, cos_half_yaw;
 } hf_position_control_t;
 
 void hf_position_control_params_default(hf_position_control_params_t *p);

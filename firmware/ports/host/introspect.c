@@ -257,7 +257,8 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     /* controllers, allocation, drive */                                                           \
     X(T, SKIP, pos_ctl.p) X(T, FA, pos_ctl.integral) X(T, FA, pos_ctl.acc_des_ms2)                 \
     X(T, F, pos_ctl.thrust_n) X(T, Q, pos_ctl.q_des) X(T, B, pos_ctl.saturated)                    \
-    X(T, F, pos_ctl.sin_max_tilt) X(T, F, pos_ctl.cos_max_tilt)                                    \
+    X(T, F, pos_ctl.sin_max_tilt) X(T, F, pos_ctl.cos_max_tilt) X(T, F, pos_ctl.yaw_sp_rad)        \
+    X(T, F, pos_ctl.sin_half_yaw) X(T, F, pos_ctl.cos_half_yaw)                                    \
     X(T, SKIP, att_ctl.p) X(T, V3, att_ctl.error_rad) X(T, V3, att_ctl.torque_nm)                  \
     X(T, SKIP, alloc.p) X(T, FA2, alloc.Minv) X(T, FA, alloc.lift_n) X(T, FA, alloc.achieved)      \
     X(T, U8, alloc.saturation) X(T, B, alloc.ok)                                                   \

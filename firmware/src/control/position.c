@@ -27,6 +27,15 @@ void hf_position_control_init(hf_position_control_t *s, const hf_position_contro
     s->p = *p;
     s->q_des = hf_q_identity();
     hf_sincosf(p->max_tilt_rad, &s->sin_max_tilt, &s->cos_max_tilt);
+    s->yaw_sp_rad = 0.0f;
+    hf_sincosf(0.5f * s->yaw_sp_rad, &s->sin_half_yaw, &s->cos_half_yaw);
+}
+
+static bool same_bits(float a, float b) {
+    uint32_t ua, ub;
+    memcpy(&ua, &a, sizeof ua);
+    memcpy(&ub, &b, sizeof ub);
+    return ua == ub;
 }
 
 void hf_position_control_reset(hf_position_control_t *s) {
@@ -100,8 +109,11 @@ void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *s
     s->thrust_n = thrust;
     s->saturated = sat;
     /* desired attitude: yaw about world z, then the shortest tilt taking e_z to f (in yaw frame) */
-    float sy, cy;
-    hf_sincosf(0.5f * sp->yaw_rad, &sy, &cy);
+    if (!same_bits(sp->yaw_rad, s->yaw_sp_rad)) {
+        s->yaw_sp_rad = sp->yaw_rad;
+        hf_sincosf(0.5f * sp->yaw_rad, &s->sin_half_yaw, &s->cos_half_yaw);
+    }
+    const float sy = s->sin_half_yaw, cy = s->cos_half_yaw;
     hf_quat_t q_yaw = {cy, 0.0f, 0.0f, sy};
     hf_vec3_t b3 = hf_q_rotate_inv(q_yaw, hf_v3_scale(f, 1.0f / hf_v3_norm(f)));
     hf_quat_t q_tilt = hf_q_normalize((hf_quat_t){1.0f + b3.z, -b3.y, b3.x, 0.0f});

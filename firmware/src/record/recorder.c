@@ -122,10 +122,6 @@ static void put32(uint8_t *p, uint32_t v) {
     p[3] = (uint8_t)(v >> 24);
 }
 
-static uint32_t get32(const uint8_t *p) {
-    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
-}
-
 static uint32_t fbits(float f) {
     uint32_t u;
     memcpy(&u, &f, sizeof u);
@@ -406,6 +402,43 @@ bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_record
     return true;
 }
 
+/* Word copy (both 4-byte aligned): on the M4 24 words per pass, two LDM/STM pairs of twelve
+ * registers (a snapshot, ~3 KB, in 32 passes: ~200 instructions instead of ~400 with one pair of
+ * eight). */
+static void copy_words(void *dst, const void *src, uint32_t n) {
+    uint32_t *d = dst;
+    const uint32_t *s = src;
+#if defined(__arm__) && defined(__thumb2__)
+    for (; n >= 24u; n -= 24u)
+        __asm__ volatile("ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}"
+                         : "+r"(d), "+r"(s)
+                         :
+                         : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "lr", "memory");
+#endif
+    while (n--) *d++ = *s++;
+}
+
+/* Zero n words (4-byte aligned): on the M4 four words per STM (the block state that restarts
+ * with each data block, ~45 words: newlib-nano's memset took ~115 instructions). */
+static void zero_words(void *dst, uint32_t n) {
+#if defined(__arm__) && defined(__thumb2__)
+    uint32_t *d = dst;
+    uint32_t q = n / 4u;
+    if (q)
+        __asm__ volatile("movs r2, #0\n\tmovs r3, #0\n\tmovs r4, #0\n\tmovs r5, #0\n"
+                         "1:\n\tstmia %0!, {r2, r3, r4, r5}\n\tsubs %1, %1, #1\n\tbne 1b"
+                         : "+r"(d), "+r"(q)
+                         :
+                         : "r2", "r3", "r4", "r5", "cc", "memory");
+    for (n &= 3u; n; --n) *d++ = 0u;
+#else
+    memset(dst, 0, 4u * n);
+#endif
+}
+
 /* --- data blocks -------------------------------------------------------------------------- */
 
 static void open_data_block(hf_recorder_t *r) {
@@ -434,7 +467,7 @@ static void open_data_block(hf_recorder_t *r) {
     for (int i = 0; i < (HF_REC_STREAMS + 4) / 4; ++i) bw_word(&b, r->rk.w[i]); /* little-endian: k[4i] low */
     /* 5 + 3 + 2 + 4 words = 56 bytes = REC_STATE */
     bw_store(&b, r);
-    memset(&r->bs, 0, sizeof(r->bs)); /* partitions, predictor costs, IMU count, previous command */
+    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* partitions, predictor costs, IMU count, previous command */
     r->open = true;
 }
 
@@ -453,11 +486,12 @@ static void close_data_block(hf_recorder_t *r) {
     r->seq++;
     r->open = false;
     /* next block: the predictor that cost less on this one's samples (after the warm-up) */
-    uint8_t m = 0u;
-    if (r->cfg.season > 0u)
-        for (int c = 0; c < HF_REC_IMU_CH; ++c)
-            if (r->bs.cost_season[c] < r->bs.cost_prev[c]) m = (uint8_t)(m | (1u << c));
-    r->pred_mask = m;
+    uint32_t m = 0u;
+    if (r->cfg.season > 0u) {
+#pragma GCC unroll 6
+        for (int c = 0; c < HF_REC_IMU_CH; ++c) m |= (uint32_t)(r->bs.cost_season[c] < r->bs.cost_prev[c]) << c;
+    }
+    r->pred_mask = (uint8_t)m;
     if (r->cfg.snapshot_every > 0u && ++r->blocks_since_snap >= r->cfg.snapshot_every) {
         r->blocks_since_snap = 0u;
         write_snapshot(r);
@@ -479,21 +513,6 @@ static void snapshot_crc_step(hf_recorder_t *r, uint32_t max_bytes) {
                    0u, r->snap_crc);
         r->snap_pending = false;
     }
-}
-
-/* Word copy (both 4-byte aligned): eight words per LDM/STM pair on the M4. */
-static void copy_words(void *dst, const void *src, uint32_t n) {
-    uint32_t *d = dst;
-    const uint32_t *s = src;
-#if defined(__arm__) && defined(__thumb2__)
-    for (; n >= 8u; n -= 8u)
-        __asm__ volatile("ldmia %1!, {r2, r3, r4, r5, r6, r8, r10, r12}\n\t"
-                         "stmia %0!, {r2, r3, r4, r5, r6, r8, r10, r12}"
-                         : "+r"(d), "+r"(s)
-                         :
-                         : "r2", "r3", "r4", "r5", "r6", "r8", "r10", "r12", "memory");
-#endif
-    while (n--) *d++ = *s++;
 }
 
 /* The state after the tick just logged: replay loads it and continues with the next tick. */
@@ -561,16 +580,24 @@ static const uint8_t cmd_field_size[19] = {1, 4, 4, 4, 4, 1, 4, 4, 4, 4, 4, 4, 4
 
 static uint32_t cmd_field(const hf_command_t *c, int i) {
     const uint8_t *p = (const uint8_t *)c + cmd_field_off[i];
-    return cmd_field_size[i] == 1u ? (uint32_t)p[0] : get32(p);
+    uint32_t w;
+    memcpy(&w, p, sizeof w); /* the float fields are word-aligned; a u8 field has 3 bytes after it */
+    return cmd_field_size[i] == 1u ? (w & 0xFFu) : w;
 }
 
+/* The fields that changed: a 19-bit mask, then each of them (the same bits as a field-by-field
+ * loop; the writes walk only the mask's set bits). */
 static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c) {
-    uint32_t mask = 0u;
-    for (int i = 0; i < 19; ++i)
-        if (cmd_field(c, i) != cmd_field(&r->bs.cmd_prev, i)) mask |= 1u << i;
+    uint32_t mask = 0u, v[19];
+    for (int i = 0; i < 19; ++i) {
+        v[i] = cmd_field(c, i);
+        if (v[i] != cmd_field(&r->bs.cmd_prev, i)) mask |= 1u << i;
+    }
     bw_put(b, mask, 19u);
-    for (int i = 0; i < 19; ++i)
-        if (mask & (1u << i)) bw_put(b, cmd_field(c, i), cmd_field_size[i] == 1u ? 8u : 32u);
+    for (uint32_t m = mask; m; m &= m - 1u) {
+        int i = __builtin_ctz(m);
+        bw_put(b, v[i], cmd_field_size[i] == 1u ? 8u : 32u);
+    }
     r->bs.cmd_prev = *c;
 }
 
@@ -613,15 +640,8 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
      * was long (a command change, events, raw samples): those are the heaviest ticks. At most
      * REC_DEFER_MAX ticks (at 100 Hz flow and 30 Hz ToF a free tick comes within three). */
     bool busy = in->tof_new || in->flow_new || (r->flight && r->flight->tick_work != 0u);
-    if (r->snap_pending) {
-        if (!busy || r->snap_deferred >= REC_DEFER_MAX) {
-            snapshot_crc_step(r, r->cfg.snapshot_chunk);
-            r->snap_deferred = 0u;
-        } else {
-            r->snap_deferred++;
-        }
-    }
-    if (!r->open) open_data_block(r);
+    bool block_work = !r->open; /* a block opens (after a snapshot) or closes on this tick */
+    if (block_work) open_data_block(r);
 
     /* what is unusual about this tick */
     uint32_t flags = 0u;
@@ -783,11 +803,22 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         /* full: seal it (a snapshot after it when one is due) and open the next block now, or
          * on the next tick without a ToF sample or flow frame (data_need has room for that) */
         if (!busy || r->close_deferred >= REC_DEFER_MAX) {
+            const uint32_t seq = r->seq;
             close_data_block(r);
-            open_data_block(r);
+            if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */
             r->close_deferred = 0u;
+            block_work = true;
         } else {
             r->close_deferred++;
+        }
+    }
+    /* a snapshot's CRC, a chunk a tick, on ticks without the block work and not busy */
+    if (r->snap_pending) {
+        if ((!busy && !block_work) || r->snap_deferred >= REC_DEFER_MAX) {
+            snapshot_crc_step(r, r->cfg.snapshot_chunk);
+            r->snap_deferred = 0u;
+        } else {
+            r->snap_deferred++;
         }
     }
 }

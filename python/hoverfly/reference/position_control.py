@@ -51,6 +51,10 @@ class PositionControl:
     saturated: bool = False
     sin_max_tilt: float = 0.0  # of p.max_tilt_rad, computed once at init
     cos_max_tilt: float = 1.0
+    # sin/cos of half the yaw setpoint yaw_sp_rad (the C code caches them; here computed each tick)
+    yaw_sp_rad: float = 0.0
+    sin_half_yaw: float = 0.0
+    cos_half_yaw: float = 1.0
 
     @classmethod
     def init(cls, p: PositionControlParams) -> "PositionControl":
@@ -115,6 +119,7 @@ class PositionControl:
         self.saturated = sat
         # desired attitude: yaw about world z, then the shortest tilt taking e_z to f (yaw frame)
         sy, cy = m.sincos(0.5 * sp.yaw_rad)
+        self.yaw_sp_rad, self.sin_half_yaw, self.cos_half_yaw = sp.yaw_rad, sy, cy
         q_yaw = (cy, 0.0, 0.0, sy)
         b3 = m.q_rotate_inv(q_yaw, m.v3_scale(f, m.div(1.0, m.v3_norm(f))))
         q_tilt = m.q_normalize((1.0 + b3[2], -b3[1], b3[0], 0.0))
