@@ -14,6 +14,13 @@
  * fly an offset. */
 #define HF_EXT_VEL_TAU_S 0.02f
 #define HF_EXT_MAX_GAP_S 0.1f
+/* ticks a ToF sample waits for a tick without a flow step or a new sample or packet; then it
+ * runs on the next tick without a flow step, after twice that on any tick (at 100 Hz flow, 50 Hz
+ * radio and 480 Hz ticks a free tick comes within a few) */
+#define HF_TOF_MAX_WAIT 6u
+/* busy ticks a flow frame's steps wait at most (both together: 10 ms between frames at 100 Hz
+ * leave ~5 ticks for its arrival and two steps) */
+#define HF_FLOW_MAX_WAIT 2u
 
 void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
@@ -68,7 +75,7 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     }
 }
 
-bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
+HF_COLD bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
     memset(f, 0, sizeof(*f));
     f->params = *p;
     hf_vec3_t bias = hf_v3(p->cal.gyro_bias_rads[0], p->cal.gyro_bias_rads[1], p->cal.gyro_bias_rads[2]);
@@ -209,19 +216,32 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     hf_vec3_t thrust_axis = hf_q_body_z_in_world(f->q_thrust);
     bool on_ground = hf_commander_on_ground(&f->cmd);
 
-    /* --- the measurements' work: a flow frame's step (flow_integrate, flow_update) or a ToF
-     * sample, not both on one tick (docs/firmware-port.md: the bounded work per tick). A due flow
-     * step runs; a ToF sample waits for a tick without one (the next tick: a frame's two steps
-     * are consecutive, and a new frame's first step waits while a ToF sample is due). Each sample
-     * keeps its own time: the altitude update's lag is from it. */
-    const bool flow_step = f->flow_stage != 0u;
+    /* --- the measurements' work (docs/firmware-port.md: the bounded work per tick): none on a
+     * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
+     * one item a tick otherwise: a flow frame's two steps (flow_integrate, flow_update) on the
+     * free ticks after its arrival (after HF_FLOW_MAX_WAIT busy ticks a step runs anyway), a ToF
+     * sample on a free tick without a flow step (after HF_TOF_MAX_WAIT ticks in any case). Each
+     * sample keeps its own time: the altitude update's lag is from it, the flow window and gyro
+     * integral from the frames' stamps. */
+    const bool busy_in = in->tof_new || in->flow_new || (command != NULL && command->fresh);
+    bool flow_step = false;
+    if (f->flow_stage != 0u) {
+        if (!busy_in || f->flow_wait >= HF_FLOW_MAX_WAIT) {
+            flow_step = true;
+        } else {
+            f->flow_wait++;
+        }
+    }
     if (in->tof_new) {
+        if (!f->tof_pending) f->tof_wait = 0u;
         f->tof_pending = true; /* a newer sample replaces one still waiting (faster than any ToF) */
         f->pending_tof_t_us = in->tof_t_us;
         f->pending_tof_distance_m = in->tof_distance_m;
         f->pending_tof_reliability = in->tof_reliability;
     }
-    const bool tof_now = f->tof_pending && !flow_step;
+    const bool tof_now = f->tof_pending && ((!flow_step && (!busy_in || f->tof_wait >= HF_TOF_MAX_WAIT)) ||
+                                            f->tof_wait >= 2u * HF_TOF_MAX_WAIT);
+    if (f->tof_pending && !tof_now) f->tof_wait++;
     f->tick_work = (uint8_t)((flow_step ? 1u : 0u) | (tof_now ? 2u : 0u));
 
     /* --- altitude --- */
@@ -261,25 +281,25 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
-    /* the flow frame in flight: its second step, or its first when it had to wait */
-    if (f->flow_stage == 2u) {
-        flow_update(f, on_ground, q_imu);
-    } else if (f->flow_stage == 1u) {
-        flow_integrate(f, on_ground);
+    /* the flow frame in flight: its first or second step */
+    if (flow_step) {
+        if (f->flow_stage == 2u) {
+            flow_update(f, on_ground, q_imu);
+        } else {
+            flow_integrate(f, on_ground);
+        }
     }
     if (in->flow_new) {
-        /* a frame on the next tick already (faster than any optical-flow sensor's frame rate):
-         * the previous one is finished first */
+        /* a new frame before the previous one is done (frames faster than any optical-flow
+         * sensor's, or busy ticks throughout): the previous one is finished first */
+        if (f->flow_stage == 1u) flow_integrate(f, on_ground);
         if (f->flow_stage == 2u) flow_update(f, on_ground, q_imu);
         f->pending_flow_t_us = in->flow_t_us;
         f->pending_flow_dx = in->flow_dx;
         f->pending_flow_dy = in->flow_dy;
         f->pending_flow_squal = in->flow_squal;
-        f->flow_stage = 1u;
-        if (!flow_step && !tof_now) {
-            flow_integrate(f, on_ground);
-            f->tick_work |= 1u;
-        }
+        f->flow_stage = 1u; /* its first step on a later tick */
+        f->flow_wait = 0u;
     }
     if (!on_ground) hf_lateral_integrate(&f->lat, dt);
 

@@ -109,6 +109,7 @@ typedef struct {
     /* the flow frame being processed over two ticks (flight.c): 0 none, 1 its gyro integral is
      * due, 2 its measurement and lateral update are due */
     uint8_t flow_stage;
+    uint8_t flow_wait;         /* busy ticks its steps have waited */
     uint8_t pending_flow_squal;
     int16_t pending_flow_dx, pending_flow_dy;
     uint32_t pending_flow_t_us;
@@ -116,6 +117,7 @@ typedef struct {
     hf_vec3_t pending_flow_w_int;
     /* a ToF sample waiting for a tick without a flow step (flight.c) */
     bool tof_pending;
+    uint8_t tof_wait;          /* ticks it has waited */
     uint8_t pending_tof_reliability;
     uint32_t pending_tof_t_us;
     float pending_tof_distance_m;

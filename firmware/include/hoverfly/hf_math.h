@@ -16,6 +16,10 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+/* Code that runs once (init, a dump) or only to restart: optimised for size and placed off the
+ * tick's path (flash is the tighter of the M4's budgets). The same IEEE arithmetic either way. */
+#define HF_COLD __attribute__((cold))
+
 #define HF_PI 3.14159265358979323846f
 #define HF_GRAVITY_MS2 9.80665f
 

@@ -271,9 +271,10 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, F, cos_max_tilt) X(T, F, thrust_cmd_n) X(T, F, time_s)                                    \
     X(T, F, dt_s) X(T, U32, last_t_us) X(T, U32, last_flow_t_us) X(T, U32, ticks)                  \
     X(T, U32, nonfinite_inputs) X(T, U8, fault) X(T, B, has_last_t) X(T, B, has_last_flow) \
-    X(T, U8, flow_stage) X(T, U8, pending_flow_squal) X(T, I16, pending_flow_dx)                   \
+    X(T, U8, flow_stage) X(T, U8, flow_wait) X(T, U8, pending_flow_squal) X(T, I16, pending_flow_dx)                   \
     X(T, I16, pending_flow_dy) X(T, U32, pending_flow_t_us) X(T, F, pending_flow_window_s)         \
-    X(T, V3, pending_flow_w_int) X(T, B, tof_pending) X(T, U8, pending_tof_reliability)            \
+    X(T, V3, pending_flow_w_int) X(T, B, tof_pending) X(T, U8, tof_wait)                        \
+    X(T, U8, pending_tof_reliability)            \
     X(T, U32, pending_tof_t_us) X(T, F, pending_tof_distance_m) X(T, U8, tick_work)                \
     X(T, FA, ext_pos_m) X(T, Q, ext_quat) X(T, FA, ext_origin_m) X(T, FA, ext_vel_ms)            \
     X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)

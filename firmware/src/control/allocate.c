@@ -45,7 +45,7 @@ void hf_allocate_forward(const hf_allocate_params_t *p, const float lift[HF_NUM_
 }
 
 /* Gauss-Jordan with partial pivoting on a 4x4; false if (near) singular. */
-static bool invert4(const float A[4][4], float inv[4][4]) {
+HF_COLD static bool invert4(const float A[4][4], float inv[4][4]) {
     float a[4][8];
     for (int r = 0; r < 4; ++r)
         for (int c = 0; c < 8; ++c) a[r][c] = c < 4 ? A[r][c] : (c - 4 == r ? 1.0f : 0.0f);
@@ -79,7 +79,7 @@ static bool invert4(const float A[4][4], float inv[4][4]) {
     return true;
 }
 
-bool hf_allocate_init(hf_allocate_t *s, const hf_allocate_params_t *p) {
+HF_COLD bool hf_allocate_init(hf_allocate_t *s, const hf_allocate_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     float M[4][HF_NUM_MODULES];

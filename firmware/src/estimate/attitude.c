@@ -73,7 +73,7 @@ static float gate_weight(float deviation, float frac) {
 }
 
 /* (Re)start from one sample: tilt from the accelerometer, zero yaw, the filters' memories on it. */
-static __attribute__((noinline)) void start(hf_attitude_t *s, hf_vec3_t gyro, hf_vec3_t acc) {
+static HF_COLD __attribute__((noinline)) void start(hf_attitude_t *s, hf_vec3_t gyro, hf_vec3_t acc) {
     s->q = quat_from_accel(acc);
     s->acc_filt_ms2 = acc;
     s->acc_world_ms2 = hf_q_rotate(s->q, acc);
@@ -87,7 +87,7 @@ static __attribute__((noinline)) void start(hf_attitude_t *s, hf_vec3_t gyro, hf
 }
 
 /* A corrupted state (a bit flip, a degenerate parameter): forget the learned biases, restart. */
-static __attribute__((noinline)) void recover(hf_attitude_t *s, hf_vec3_t gyro, hf_vec3_t acc) {
+static HF_COLD __attribute__((noinline)) void recover(hf_attitude_t *s, hf_vec3_t gyro, hf_vec3_t acc) {
     s->bias_int_rads = hf_v3(0.0f, 0.0f, 0.0f);
     s->bias_rest_rads = hf_v3(0.0f, 0.0f, 0.0f);
     start(s, gyro, acc);

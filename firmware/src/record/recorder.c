@@ -342,7 +342,7 @@ HF_REC_INLINE bool to_ucount(float x, float inv_lsb, float lsb, int32_t *c) {
 
 /* --- PARAMS block ------------------------------------------------------------------------- */
 
-static void write_params(hf_recorder_t *r) {
+HF_COLD static void write_params(hf_recorder_t *r) {
     uint8_t *b = r->mem;
     uint32_t n = (uint32_t)sizeof(hf_flight_params_t);
     uint32_t len = align4(40u + n);
@@ -368,7 +368,7 @@ static void write_params(hf_recorder_t *r) {
     put32(p + len, crc ^ 0xFFFFFFFFu);
 }
 
-bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_recorder_config_t *c,
+HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_recorder_config_t *c,
                       const hf_flight_t *f) {
     memset(r, 0, sizeof(*r));
     const uint32_t one = 1u;
@@ -561,42 +561,32 @@ static uint32_t cmd_word(const hf_command_t *c, size_t i) {
     return w;
 }
 
-/* The command's fields in declaration order (replay.py: COMMAND_FIELDS): 1 = u8, 4 = float. */
-static const uint8_t cmd_field_off[19] = {
-    (uint8_t)offsetof(hf_command_t, request),
-    (uint8_t)offsetof(hf_command_t, target_m), (uint8_t)(offsetof(hf_command_t, target_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, target_m) + 8u), (uint8_t)offsetof(hf_command_t, target_yaw_rad),
-    (uint8_t)offsetof(hf_command_t, traj_kind),
-    (uint8_t)offsetof(hf_command_t, traj_a_m), (uint8_t)(offsetof(hf_command_t, traj_a_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, traj_a_m) + 8u),
-    (uint8_t)offsetof(hf_command_t, traj_b_m), (uint8_t)(offsetof(hf_command_t, traj_b_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, traj_b_m) + 8u),
-    (uint8_t)offsetof(hf_command_t, traj_period_s), (uint8_t)offsetof(hf_command_t, traj_transition_s),
-    (uint8_t)offsetof(hf_command_t, traj_yaw_per_rev),
-    (uint8_t)offsetof(hf_command_t, rate), (uint8_t)(offsetof(hf_command_t, rate) + 4u),
-    (uint8_t)(offsetof(hf_command_t, rate) + 8u), (uint8_t)(offsetof(hf_command_t, rate) + 12u),
-};
-static const uint8_t cmd_field_size[19] = {1, 4, 4, 4, 4, 1, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4};
+/* The command's fields in declaration order (replay.py: COMMAND_FIELDS) are its words in order:
+ * field k is word k, a float, except fields 0 (request, byte 1 of word 0; byte 0 is fresh) and 5
+ * (traj_kind, byte 0 of word 5), u8s alone in their words with padding. So the field-by-field
+ * comparison is a masked comparison of words. */
+_Static_assert(sizeof(hf_command_t) == 19u * 4u && offsetof(hf_command_t, request) == 1u &&
+                   offsetof(hf_command_t, target_m) == 4u && offsetof(hf_command_t, target_yaw_rad) == 16u &&
+                   offsetof(hf_command_t, traj_kind) == 20u && offsetof(hf_command_t, traj_a_m) == 24u &&
+                   offsetof(hf_command_t, traj_b_m) == 36u && offsetof(hf_command_t, traj_period_s) == 48u &&
+                   offsetof(hf_command_t, traj_transition_s) == 52u &&
+                   offsetof(hf_command_t, traj_yaw_per_rev) == 56u && offsetof(hf_command_t, rate) == 60u,
+               "hf_command_t: field k is word k (the recorder's command coding)");
+#define CMD_REQUEST_MASK 0x0000FF00u /* word 0: request */
+#define CMD_KIND_MASK 0x000000FFu    /* word 5: traj_kind */
 
-static uint32_t cmd_field(const hf_command_t *c, int i) {
-    const uint8_t *p = (const uint8_t *)c + cmd_field_off[i];
-    uint32_t w;
-    memcpy(&w, p, sizeof w); /* the float fields are word-aligned; a u8 field has 3 bytes after it */
-    return cmd_field_size[i] == 1u ? (w & 0xFFu) : w;
-}
-
-/* The fields that changed: a 19-bit mask, then each of them (the same bits as a field-by-field
- * loop; the writes walk only the mask's set bits). */
-static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c) {
-    uint32_t mask = 0u, v[19];
-    for (int i = 0; i < 19; ++i) {
-        v[i] = cmd_field(c, i);
-        if (v[i] != cmd_field(&r->bs.cmd_prev, i)) mask |= 1u << i;
-    }
+/* The fields that changed (word XORs d, masked): a 19-bit mask, then each changed field, 8 bits
+ * for the u8s, 32 for the floats (replay.py decodes it). */
+static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c, const uint32_t d[CMD_WORDS]) {
+    uint32_t mask = 0u;
+    for (uint32_t k = 0; k < CMD_WORDS; ++k)
+        if (d[k]) mask |= 1u << k; /* d[0] and d[5] are masked to their u8 field already */
     bw_put(b, mask, 19u);
     for (uint32_t m = mask; m; m &= m - 1u) {
-        int i = __builtin_ctz(m);
-        bw_put(b, v[i], cmd_field_size[i] == 1u ? 8u : 32u);
+        uint32_t k = (uint32_t)__builtin_ctz(m), w = cmd_word(c, k);
+        if (k == 0u) bw_put(b, (w & CMD_REQUEST_MASK) >> 8, 8u);
+        else if (k == 5u) bw_put(b, w & CMD_KIND_MASK, 8u);
+        else bw_put(b, w, 32u);
     }
     r->bs.cmd_prev = *c;
 }
@@ -662,14 +652,21 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
     uint8_t fresh = cmd->fresh ? 1u : 0u;
+    uint32_t cdiff[CMD_WORDS];
     if (fresh) {
         /* The command's body is what the flight software reads only on a fresh tick
          * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
          * the last stored body on the other ticks (the digest proves that is all it read). */
         flags |= F_FRESH;
         uint32_t diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
-        for (size_t i = 1; i < CMD_WORDS; ++i) diff |= cmd_word(cmd, i) ^ cmd_word(&r->bs.cmd_prev, i);
+        cdiff[0] = diff;
+        for (uint32_t k = 1; k < CMD_WORDS; ++k) {
+            cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
+            diff |= cdiff[k];
+        }
         if (diff) flags |= F_CMD;
+        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
+        cdiff[5] &= CMD_KIND_MASK;
     }
     if (r->n_events) flags |= F_EVENT;
     if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
@@ -779,7 +776,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         rice_run(r, &b, S_FLOW_OFF, fl, 4u);
     }
 
-    if (flags & F_CMD) write_command(r, &b, cmd);
+    if (flags & F_CMD) write_command(r, &b, cmd, cdiff);
 
     if (flags & F_EVENT) {
         bw_put(&b, (uint32_t)r->n_events - 1u, 2u);
@@ -846,7 +843,7 @@ uint32_t hf_recorder_used_bytes(const hf_recorder_t *r) {
     return (r->wrap_end - r->tail) + r->head;
 }
 
-size_t hf_recorder_dump(const hf_recorder_t *r, void (*write)(void *ctx, const uint8_t *data, size_t n),
+HF_COLD size_t hf_recorder_dump(const hf_recorder_t *r, void (*write)(void *ctx, const uint8_t *data, size_t n),
                         void *ctx) {
     if (!r->ok || !write) return 0u;
     size_t total = 0u;

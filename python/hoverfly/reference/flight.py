@@ -41,6 +41,8 @@ from .sensors import INPUT_FIELDS, Input, fields_from_mapping
 # this time constant; a gap longer than EXT_MAX_GAP_S resets it (flight.c HF_EXT_VEL_TAU_S/_GAP_S)
 EXT_VEL_TAU_S = 0.02
 EXT_MAX_GAP_S = 0.1
+FLOW_MAX_WAIT = 2  # HF_FLOW_MAX_WAIT: busy ticks a flow frame's steps wait at most
+TOF_MAX_WAIT = 6  # HF_TOF_MAX_WAIT: ticks a ToF sample waits at most for a tick free of flow work
 
 STACK_PAPER, STACK_HOVERFLY = 0, 1
 FAULT_NONE, FAULT_TILT, FAULT_NONFINITE, FAULT_ALLOCATION = 0, 1, 2, 3
@@ -172,10 +174,12 @@ class Flight:
         self.has_last_flow = False
         # the flow frame being processed over two ticks: 0 none, 1 integral due, 2 update due
         self.flow_stage = 0
+        self.flow_wait = 0
         self.pending_flow_window_s = 0.0
         self.pending_flow_w_int = (0.0, 0.0, 0.0)
         # a ToF sample waiting for a tick without a flow step; this tick's measurement work
         self.tof_pending = False
+        self.tof_wait = 0
         self.pending_tof_reliability = 0
         self.pending_tof_t_us = 0
         self.pending_tof_distance_m = 0.0
@@ -299,13 +303,24 @@ class Flight:
 
         # --- the measurements' work (flight.c): a flow frame's step or a ToF sample per tick; a
         # ToF sample waits for a tick without a flow step
-        flow_step = self.flow_stage != 0
+        busy_in = inp.tof_new or inp.flow_new or (command is not None and bool(command.fresh))
+        flow_step = False
+        if self.flow_stage != 0:
+            if not busy_in or self.flow_wait >= FLOW_MAX_WAIT:
+                flow_step = True
+            else:
+                self.flow_wait += 1
         if inp.tof_new:
+            if not self.tof_pending:
+                self.tof_wait = 0
             self.tof_pending = True
             self.pending_tof_t_us = inp.tof_t_us
             self.pending_tof_distance_m = inp.tof_distance_m
             self.pending_tof_reliability = inp.tof_reliability
-        tof_now = self.tof_pending and not flow_step
+        tof_now = self.tof_pending and ((not flow_step and (not busy_in or self.tof_wait >= TOF_MAX_WAIT))
+                                        or self.tof_wait >= 2 * TOF_MAX_WAIT)
+        if self.tof_pending and not tof_now:
+            self.tof_wait += 1
         self.tick_work = (1 if flow_step else 0) | (2 if tof_now else 0)
 
         # --- altitude ---
@@ -338,23 +353,24 @@ class Flight:
             self.lat.reset(self.lat.pos_m[0], self.lat.pos_m[1])  # velocity 0, position kept
         else:
             self.lat.predict(dt, m.div(thrust_axis[0] * thrust_prev, mass), m.div(thrust_axis[1] * thrust_prev, mass))
-        # a flow frame over two ticks (flight.c): its second step, or its first when a ToF sample
-        # came with it
-        if self.flow_stage == 2:
-            self._flow_update(on_ground, q_imu)
-        elif self.flow_stage == 1:
-            self._flow_integrate(on_ground)
+        # a flow frame over two ticks (flight.c): its first or second step
+        if flow_step:
+            if self.flow_stage == 2:
+                self._flow_update(on_ground, q_imu)
+            else:
+                self._flow_integrate(on_ground)
         if inp.flow_new:
-            if self.flow_stage == 2:  # a frame on the next tick already: finish the previous one
+            # a new frame before the previous one is done: the previous one is finished first
+            if self.flow_stage == 1:
+                self._flow_integrate(on_ground)
+            if self.flow_stage == 2:
                 self._flow_update(on_ground, q_imu)
             self.pending_flow_t_us = inp.flow_t_us
             self.pending_flow_dx = inp.flow_dx
             self.pending_flow_dy = inp.flow_dy
             self.pending_flow_squal = inp.flow_squal
-            self.flow_stage = 1
-            if not flow_step and not tof_now:
-                self._flow_integrate(on_ground)
-                self.tick_work |= 1
+            self.flow_stage = 1  # its first step on a later tick
+            self.flow_wait = 0
         if not on_ground:
             self.lat.integrate(dt)
 
