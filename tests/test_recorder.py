@@ -143,9 +143,11 @@ def test_truncated_dump(flight):
 
 
 def test_ring_wrap_restarts_from_a_snapshot(tools, tmp_path):
-    # 31000: with 30000 the oldest retained block began exactly at a snapshot since hf_flight_t grew
-    # (the ext_* fields), so the replay could not show a restart from a later one
-    s = m4.plant_stream(tmp_path / "s.bin", seconds=12, ring_bytes=31000, snapshot_every=4, record=tmp_path / "w.bin")
+    # The ring size decides whether the oldest retained block begins exactly at a snapshot (then
+    # the replay cannot show a restart from a later one): 30000 did once hf_flight_t grew (the
+    # ext_* fields), 31000 did once a block's reserved room grew (the deferred seal); 32000 keeps
+    # ~500 ticks before the first retained snapshot (measured: first tick 2766, restart 3275)
+    s = m4.plant_stream(tmp_path / "s.bin", seconds=12, ring_bytes=32000, snapshot_every=4, record=tmp_path / "w.bin")
     d = replay.decode(tmp_path / "w.bin")
     assert d.stop is None and d.first_tick > 0 and d.end["evicted_blocks"] > 0
     assert d.first_tick + d.n == s.n

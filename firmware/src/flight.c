@@ -14,13 +14,12 @@
  * fly an offset. */
 #define HF_EXT_VEL_TAU_S 0.02f
 #define HF_EXT_MAX_GAP_S 0.1f
-/* ticks a ToF sample waits for a tick without a flow step or a new sample or packet; then it
- * runs on the next tick without a flow step, after twice that on any tick (at 100 Hz flow, 50 Hz
- * radio and 480 Hz ticks a free tick comes within a few) */
-#define HF_TOF_MAX_WAIT 6u
+/* ticks a ToF sample waits at most for a free tick (at 100 Hz flow, 50 Hz radio and 480 Hz
+ * ticks one comes within two, or three behind a flow step that waited its limit) */
+#define HF_TOF_MAX_WAIT 4u
 /* busy ticks a flow frame's steps wait at most (both together: 10 ms between frames at 100 Hz
  * leave ~5 ticks for its arrival and two steps) */
-#define HF_FLOW_MAX_WAIT 2u
+#define HF_FLOW_MAX_WAIT 1u
 
 void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
@@ -218,20 +217,12 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
 
     /* --- the measurements' work (docs/firmware-port.md: the bounded work per tick): none on a
      * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
-     * one item a tick otherwise: a flow frame's two steps (flow_integrate, flow_update) on the
-     * free ticks after its arrival (after HF_FLOW_MAX_WAIT busy ticks a step runs anyway), a ToF
-     * sample on a free tick without a flow step (after HF_TOF_MAX_WAIT ticks in any case). Each
-     * sample keeps its own time: the altitude update's lag is from it, the flow window and gyro
-     * integral from the frames' stamps. */
+     * one item a tick otherwise: a waiting ToF sample on the next free tick, a flow frame's two
+     * steps (flow_integrate, flow_update) on the free ticks after that; a flow frame whose steps
+     * waited HF_FLOW_MAX_WAIT ticks goes first, on any tick, and a ToF sample that waited
+     * HF_TOF_MAX_WAIT ticks runs on any tick. Each sample keeps its own time: the altitude
+     * update's lag is from it, the flow window and gyro integral from the frames' stamps. */
     const bool busy_in = in->tof_new || in->flow_new || (command != NULL && command->fresh);
-    bool flow_step = false;
-    if (f->flow_stage != 0u) {
-        if (!busy_in || f->flow_wait >= HF_FLOW_MAX_WAIT) {
-            flow_step = true;
-        } else {
-            f->flow_wait++;
-        }
-    }
     if (in->tof_new) {
         if (!f->tof_pending) f->tof_wait = 0u;
         f->tof_pending = true; /* a newer sample replaces one still waiting (faster than any ToF) */
@@ -239,8 +230,12 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
         f->pending_tof_distance_m = in->tof_distance_m;
         f->pending_tof_reliability = in->tof_reliability;
     }
-    const bool tof_now = f->tof_pending && ((!flow_step && (!busy_in || f->tof_wait >= HF_TOF_MAX_WAIT)) ||
-                                            f->tof_wait >= 2u * HF_TOF_MAX_WAIT);
+    /* the ToF sample first (the vertical loop's only measurement), unless a flow frame has
+     * waited long enough */
+    const bool flow_forced = f->flow_stage != 0u && f->flow_wait >= HF_FLOW_MAX_WAIT;
+    const bool tof_now = f->tof_pending && ((!busy_in && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
+    const bool flow_step = f->flow_stage != 0u && (flow_forced || (!busy_in && !tof_now));
+    if (f->flow_stage != 0u && !flow_step) f->flow_wait++;
     if (f->tof_pending && !tof_now) f->tof_wait++;
     f->tick_work = (uint8_t)((flow_step ? 1u : 0u) | (tof_now ? 2u : 0u));
 

@@ -11,8 +11,9 @@
 #define REC_HDR 12u          /* magic, type, version, seq, n_ticks, payload_len */
 #define REC_STATE 56u        /* a data block's state header (the decoder's starting point) */
 #define REC_TICK_MAX 256u    /* bytes one tick can add at most (every escape, a full command) */
-#define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk may wait for a tick
-                                with no ToF sample and no flow frame (then it runs anyway) */
+#define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
+                                then a seal waits only for a tick without a flow frame's step,
+                                up to twice as long (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define RICE_ESC 24u         /* unary length that announces a raw 32-bit value */
@@ -151,7 +152,7 @@ static uint32_t align4(uint32_t n) { return (n + 3u) & ~3u; }
 static uint32_t params_block_bytes(void) { return REC_HDR + align4(40u + (uint32_t)sizeof(hf_flight_params_t)) + 4u; }
 static uint32_t data_need(const hf_recorder_config_t *c) {
     /* the block closes after the tick that fills it, or up to REC_DEFER_MAX ticks later */
-    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + REC_DEFER_MAX) * REC_TICK_MAX + 8u + 4u;
+    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX + 8u + 4u;
 }
 static uint32_t snap_need(void) { return REC_HDR + REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t)) + 4u; }
 
@@ -376,7 +377,7 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     if (!mem || !c || !f || ((uintptr_t)mem & 3u) != 0u) return false;
     /* a block's payload length is a u16: block_bytes plus the state header and one tick's worst case */
     if (c->season > HF_REC_SEASON_MAX || c->block_bytes < 64u ||
-        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + REC_DEFER_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
+        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
         (c->snapshot_chunk & 3u) != 0u || (c->snapshot_every > 0u && c->snapshot_chunk == 0u))
         return false;
     if (!(c->gyro_lsb_rads > 0.0f) || !(c->acc_lsb_ms2 > 0.0f) || !(c->tof_lsb_m > 0.0f)) return false;
@@ -628,8 +629,9 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
      * flow frame (this function codes them), or where hf_flight_step worked on a measurement
      * (tick_work: a flow frame's step or a ToF sample), or (for the seal below) whose own coding
      * was long (a command change, events, raw samples): those are the heaviest ticks. At most
-     * REC_DEFER_MAX ticks (at 100 Hz flow and 30 Hz ToF a free tick comes within three). */
+     * REC_DEFER_MAX ticks (then the work runs anyway). */
     bool busy = in->tof_new || in->flow_new || (r->flight && r->flight->tick_work != 0u);
+    const bool flow_step = r->flight && (r->flight->tick_work & 1u) != 0u; /* the flight's largest item */
     bool block_work = !r->open; /* a block opens (after a snapshot) or closes on this tick */
     if (block_work) open_data_block(r);
 
@@ -797,9 +799,10 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     r->tick_index++;
     uint32_t bytes = r->wp - (r->blk + REC_HDR) + ((r->nbits + 7u) >> 3);
     if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
-        /* full: seal it (a snapshot after it when one is due) and open the next block now, or
-         * on the next tick without a ToF sample or flow frame (data_need has room for that) */
-        if (!busy || r->close_deferred >= REC_DEFER_MAX) {
+        /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
+         * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
+        if (!busy || (r->close_deferred >= REC_DEFER_MAX && !flow_step) ||
+            r->close_deferred >= 2u * REC_DEFER_MAX) {
             const uint32_t seq = r->seq;
             close_data_block(r);
             if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */

@@ -41,8 +41,8 @@ from .sensors import INPUT_FIELDS, Input, fields_from_mapping
 # this time constant; a gap longer than EXT_MAX_GAP_S resets it (flight.c HF_EXT_VEL_TAU_S/_GAP_S)
 EXT_VEL_TAU_S = 0.02
 EXT_MAX_GAP_S = 0.1
-FLOW_MAX_WAIT = 2  # HF_FLOW_MAX_WAIT: busy ticks a flow frame's steps wait at most
-TOF_MAX_WAIT = 6  # HF_TOF_MAX_WAIT: ticks a ToF sample waits at most for a tick free of flow work
+FLOW_MAX_WAIT = 1  # HF_FLOW_MAX_WAIT: busy ticks a flow frame's steps wait at most
+TOF_MAX_WAIT = 4  # HF_TOF_MAX_WAIT: ticks a ToF sample waits at most for a free tick
 
 STACK_PAPER, STACK_HOVERFLY = 0, 1
 FAULT_NONE, FAULT_TILT, FAULT_NONFINITE, FAULT_ALLOCATION = 0, 1, 2, 3
@@ -304,12 +304,6 @@ class Flight:
         # --- the measurements' work (flight.c): a flow frame's step or a ToF sample per tick; a
         # ToF sample waits for a tick without a flow step
         busy_in = inp.tof_new or inp.flow_new or (command is not None and bool(command.fresh))
-        flow_step = False
-        if self.flow_stage != 0:
-            if not busy_in or self.flow_wait >= FLOW_MAX_WAIT:
-                flow_step = True
-            else:
-                self.flow_wait += 1
         if inp.tof_new:
             if not self.tof_pending:
                 self.tof_wait = 0
@@ -317,8 +311,12 @@ class Flight:
             self.pending_tof_t_us = inp.tof_t_us
             self.pending_tof_distance_m = inp.tof_distance_m
             self.pending_tof_reliability = inp.tof_reliability
-        tof_now = self.tof_pending and ((not flow_step and (not busy_in or self.tof_wait >= TOF_MAX_WAIT))
-                                        or self.tof_wait >= 2 * TOF_MAX_WAIT)
+        # the ToF sample first, unless a flow frame has waited long enough
+        flow_forced = self.flow_stage != 0 and self.flow_wait >= FLOW_MAX_WAIT
+        tof_now = self.tof_pending and ((not busy_in and not flow_forced) or self.tof_wait >= TOF_MAX_WAIT)
+        flow_step = self.flow_stage != 0 and (flow_forced or (not busy_in and not tof_now))
+        if self.flow_stage != 0 and not flow_step:
+            self.flow_wait += 1
         if self.tof_pending and not tof_now:
             self.tof_wait += 1
         self.tick_work = (1 if flow_step else 0) | (2 if tof_now else 0)
