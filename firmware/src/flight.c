@@ -217,7 +217,8 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
 
     /* --- the measurements' work (docs/firmware-port.md: the bounded work per tick): none on a
      * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
-     * one item a tick otherwise: a waiting ToF sample on the next free tick, a flow frame's two
+     * one item a tick otherwise: a ToF sample on the next free tick (its own arrival tick
+     * counts as free), a flow frame's two
      * steps (flow_integrate, flow_update) on the free ticks after that; a flow frame whose steps
      * waited HF_FLOW_MAX_WAIT ticks goes first, on any tick, and a ToF sample that waited
      * HF_TOF_MAX_WAIT ticks runs on any tick. Each sample keeps its own time: the altitude
@@ -233,7 +234,9 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     /* the ToF sample first (the vertical loop's only measurement), unless a flow frame has
      * waited long enough */
     const bool flow_forced = f->flow_stage != 0u && f->flow_wait >= HF_FLOW_MAX_WAIT;
-    const bool tof_now = f->tof_pending && ((!busy_in && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
+    /* a ToF sample may run on its own arrival tick: its coding and processing together are less
+     * than a flow step */
+    const bool tof_now = f->tof_pending && ((!in->flow_new && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
     const bool flow_step = f->flow_stage != 0u && (flow_forced || (!busy_in && !tof_now));
     if (f->flow_stage != 0u && !flow_step) f->flow_wait++;
     if (f->tof_pending && !tof_now) f->tof_wait++;

@@ -313,7 +313,8 @@ class Flight:
             self.pending_tof_reliability = inp.tof_reliability
         # the ToF sample first, unless a flow frame has waited long enough
         flow_forced = self.flow_stage != 0 and self.flow_wait >= FLOW_MAX_WAIT
-        tof_now = self.tof_pending and ((not busy_in and not flow_forced) or self.tof_wait >= TOF_MAX_WAIT)
+        # a ToF sample may run on its own arrival tick
+        tof_now = self.tof_pending and ((not inp.flow_new and not flow_forced) or self.tof_wait >= TOF_MAX_WAIT)
         flow_step = self.flow_stage != 0 and (flow_forced or (not busy_in and not tof_now))
         if self.flow_stage != 0 and not flow_step:
             self.flow_wait += 1
