@@ -57,9 +57,14 @@ def main() -> int:
     w = r["worst_tick"]
     c = r["coincident_ticks"]
     print(f"worst tick of the flight: {w['tick']} (ToF {w['tof']}, flow {w['flow']}, flush {w['recorder_flush']}): "
-          f"{w['flight_step'] + w['recorder']}; ToF + flow + flush (blocks of {c.get('block_ticks')} ticks, "
-          f"{c.get('count')} such ticks): max {c['max_instructions']} (step {c.get('flight_step')}, recorder "
-          f"{c.get('recorder')}, snapshot {c.get('snapshot')})")
+          f"{w['flight_step'] + w['recorder']}")
+    if c["max_instructions"] is not None:
+        print(f"ToF + flow + flush (blocks of {c.get('block_ticks')} ticks, {c.get('count')} such ticks): max "
+              f"{c['max_instructions']} (step {c.get('flight_step')}, recorder {c.get('recorder')}, snapshot "
+              f"{c.get('snapshot')})")
+    else:
+        print("ToF + flow + flush: no such tick in the 47-49-tick-block streams (the recorder's block work waits "
+              "for another tick)")
     sw = r.get("short_block_streams_worst_tick")
     if sw:
         print(f"worst tick of the {sw['block_ticks']}-tick-block stream: {sw['instructions']} (tick {sw['tick']}, "
