@@ -14,6 +14,12 @@
  * fly an offset. */
 #define HF_EXT_VEL_TAU_S 0.02f
 #define HF_EXT_MAX_GAP_S 0.1f
+/* ticks a ToF sample waits at most for a free tick (at 100 Hz flow, 50 Hz radio and 480 Hz
+ * ticks one comes within two, or three behind a flow step that waited its limit) */
+#define HF_TOF_MAX_WAIT 4u
+/* busy ticks a flow frame's steps wait at most (both together: 10 ms between frames at 100 Hz
+ * leave ~5 ticks for its arrival and two steps) */
+#define HF_FLOW_MAX_WAIT 1u
 
 void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
@@ -68,7 +74,7 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     }
 }
 
-bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
+HF_COLD bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
     memset(f, 0, sizeof(*f));
     f->params = *p;
     hf_vec3_t bias = hf_v3(p->cal.gyro_bias_rads[0], p->cal.gyro_bias_rads[1], p->cal.gyro_bias_rads[2]);
@@ -98,6 +104,36 @@ static void reinit_estimators(hf_flight_t *f) {
     hf_altitude_init(&f->alt, &f->params.altitude);
     hf_lateral_init(&f->lat, &f->params.lateral);
     f->has_last_flow = false;
+    f->flow_stage = 0u;
+}
+
+/* A flow frame is processed in two steps on consecutive ticks (the bounded work per tick,
+ * docs/firmware-port.md). 1: on its arrival tick (the next one when a ToF sample arrived too),
+ * the window since the previous frame and the gyro integral over it (shifted by the latency):
+ * both from the frames' own time stamps. 2: on the tick after, the measurement and the lateral
+ * update, with that tick's attitude, rate, height and vertical velocity. */
+static void flow_integrate(hf_flight_t *f, bool on_ground) {
+    const hf_flight_params_t *p = &f->params;
+    const uint32_t t_us = f->pending_flow_t_us;
+    f->flow_stage = 0u;
+    if (f->has_last_flow && !on_ground) {
+        uint32_t lat_us = (uint32_t)(hf_clampf(p->flow.latency_s, 0.0f, 0.05f) * 1e6f + 0.5f); /* rounded */
+        f->pending_flow_window_s = (float)(int32_t)(t_us - f->last_flow_t_us) * 1e-6f;
+        f->pending_flow_w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, t_us - lat_us);
+        f->flow_stage = 2u;
+    }
+    f->last_flow_t_us = t_us;
+    f->has_last_flow = true;
+}
+
+static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+    const hf_flight_params_t *p = &f->params;
+    f->flow_stage = 0u;
+    if (on_ground) return;
+    f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, f->pending_flow_dx, f->pending_flow_dy,
+                                   f->pending_flow_squal, f->pending_flow_window_s, f->pending_flow_w_int,
+                                   f->att.rate_rads, f->alt.z_m, q_imu);
+    hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
 }
 
 static bool state_finite(const hf_flight_t *f) {
@@ -179,23 +215,51 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     hf_vec3_t thrust_axis = hf_q_body_z_in_world(f->q_thrust);
     bool on_ground = hf_commander_on_ground(&f->cmd);
 
+    /* --- the measurements' work (docs/firmware-port.md: the bounded work per tick): none on a
+     * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
+     * one item a tick otherwise: a ToF sample on the next free tick (its own arrival tick
+     * counts as free), a flow frame's two
+     * steps (flow_integrate, flow_update) on the free ticks after that; a flow frame whose steps
+     * waited HF_FLOW_MAX_WAIT ticks goes first, on any tick, and a ToF sample that waited
+     * HF_TOF_MAX_WAIT ticks runs on any tick. Each sample keeps its own time: the altitude
+     * update's lag is from it, the flow window and gyro integral from the frames' stamps. */
+    const bool busy_in = in->tof_new || in->flow_new || (command != NULL && command->fresh);
+    if (in->tof_new) {
+        if (!f->tof_pending) f->tof_wait = 0u;
+        f->tof_pending = true; /* a newer sample replaces one still waiting (faster than any ToF) */
+        f->pending_tof_t_us = in->tof_t_us;
+        f->pending_tof_distance_m = in->tof_distance_m;
+        f->pending_tof_reliability = in->tof_reliability;
+    }
+    /* the ToF sample first (the vertical loop's only measurement), unless a flow frame has
+     * waited long enough */
+    const bool flow_forced = f->flow_stage != 0u && f->flow_wait >= HF_FLOW_MAX_WAIT;
+    /* a ToF sample may run on its own arrival tick: its coding and processing together are less
+     * than a flow step */
+    const bool tof_now = f->tof_pending && ((!in->flow_new && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
+    const bool flow_step = f->flow_stage != 0u && (flow_forced || (!busy_in && !tof_now));
+    if (f->flow_stage != 0u && !flow_step) f->flow_wait++;
+    if (f->tof_pending && !tof_now) f->tof_wait++;
+    f->tick_work = (uint8_t)((flow_step ? 1u : 0u) | (tof_now ? 2u : 0u));
+
     /* --- altitude --- */
     HF_STAGE(HF_STAGE_ALTITUDE);
-    if (in->tof_new) {
-        f->tof_meas = hf_tof_measure(&p->tof, &f->tof_trig, in->tof_distance_m, p->cal.tof_offset_m,
-                                     in->tof_reliability, q_imu);
+    if (tof_now) {
+        f->tof_pending = false;
+        f->tof_meas = hf_tof_measure(&p->tof, &f->tof_trig, f->pending_tof_distance_m, p->cal.tof_offset_m,
+                                     f->pending_tof_reliability, q_imu);
         if (f->tof_meas.status == HF_TOF_REJECT_VALUE) f->nonfinite_inputs++;
     }
     bool resting = f->cmd.mode == HF_MODE_DISARMED || f->cmd.mode == HF_MODE_LANDED;
     if (resting) {
         /* on the gear, unpowered: the process model (thrust vs weight) does not hold; track the
          * reading */
-        if (in->tof_new && f->tof_meas.status == HF_TOF_OK) hf_altitude_reset(&f->alt, f->tof_meas.z_m);
+        if (tof_now && f->tof_meas.status == HF_TOF_OK) hf_altitude_reset(&f->alt, f->tof_meas.z_m);
         f->alt.zdot_ms = 0.0f;
     } else {
         hf_altitude_predict(&f->alt, dt, thrust_axis.z * thrust_prev / mass - HF_GRAVITY_MS2);
-        if (in->tof_new) {
-            float lag = (float)(int32_t)(in->t_us - in->tof_t_us) * 1e-6f;
+        if (tof_now) {
+            float lag = (float)(int32_t)(in->t_us - f->pending_tof_t_us) * 1e-6f;
             hf_altitude_update(&f->alt, &f->tof_meas, lag);
         }
         if (on_ground && f->alt.z_m < f->cmd.ground_z_m) {
@@ -215,17 +279,25 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
-    if (in->flow_new) {
-        if (f->has_last_flow && !on_ground) {
-            uint32_t lat_us = (uint32_t)(hf_clampf(p->flow.latency_s, 0.0f, 0.05f) * 1e6f + 0.5f); /* rounded */
-            float window = (float)(int32_t)(in->flow_t_us - f->last_flow_t_us) * 1e-6f;
-            hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->last_flow_t_us - lat_us, in->flow_t_us - lat_us);
-            f->flow_meas = hf_flow_measure(&p->flow, &f->flow_trig, &p->cal, in->flow_dx, in->flow_dy,
-                                           in->flow_squal, window, w_int, f->att.rate_rads, f->alt.z_m, q_imu);
-            hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
+    /* the flow frame in flight: its first or second step */
+    if (flow_step) {
+        if (f->flow_stage == 2u) {
+            flow_update(f, on_ground, q_imu);
+        } else {
+            flow_integrate(f, on_ground);
         }
-        f->last_flow_t_us = in->flow_t_us;
-        f->has_last_flow = true;
+    }
+    if (in->flow_new) {
+        /* a new frame before the previous one is done (frames faster than any optical-flow
+         * sensor's, or busy ticks throughout): the previous one is finished first */
+        if (f->flow_stage == 1u) flow_integrate(f, on_ground);
+        if (f->flow_stage == 2u) flow_update(f, on_ground, q_imu);
+        f->pending_flow_t_us = in->flow_t_us;
+        f->pending_flow_dx = in->flow_dx;
+        f->pending_flow_dy = in->flow_dy;
+        f->pending_flow_squal = in->flow_squal;
+        f->flow_stage = 1u; /* its first step on a later tick */
+        f->flow_wait = 0u;
     }
     if (!on_ground) hf_lateral_integrate(&f->lat, dt);
 
@@ -272,7 +344,11 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
         bool integrate = lateral && mode != HF_MODE_LANDING;
         hf_position_control_update(&f->pos_ctl, &f->cmd.sp, &f->nav, f->q_thrust, lateral, integrate, dt);
         HF_STAGE(HF_STAGE_ATTITUDE_CONTROL);
-        hf_vec3_t w_des = hf_q_rotate_inv(f->q_thrust, hf_v3(0.0f, 0.0f, f->cmd.sp.yaw_rate_rads));
+        /* a zero (+0) yaw rate rotates to exactly +0 for any finite attitude: skip the rotation */
+        const float yr = f->cmd.sp.yaw_rate_rads;
+        uint32_t yr_bits;
+        memcpy(&yr_bits, &yr, sizeof yr_bits);
+        hf_vec3_t w_des = yr_bits == 0u ? hf_v3(0.0f, 0.0f, 0.0f) : hf_q_rotate_inv(f->q_thrust, hf_v3(0.0f, 0.0f, yr));
         hf_attitude_control_update(&f->att_ctl, f->q_thrust, f->att.rate_rads, f->pos_ctl.q_des, w_des);
         hf_vec3_t tau = hf_v3_add(f->att_ctl.torque_nm,
                                   hf_v3(p->cal.torque_trim_nm[0], p->cal.torque_trim_nm[1], p->cal.torque_trim_nm[2]));

@@ -11,6 +11,9 @@
 #define REC_HDR 12u          /* magic, type, version, seq, n_ticks, payload_len */
 #define REC_STATE 56u        /* a data block's state header (the decoder's starting point) */
 #define REC_TICK_MAX 256u    /* bytes one tick can add at most (every escape, a full command) */
+#define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
+                                then a seal waits only for a tick without a flow frame's step,
+                                up to twice as long (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define RICE_ESC 24u         /* unary length that announces a raw 32-bit value */
@@ -120,10 +123,6 @@ static void put32(uint8_t *p, uint32_t v) {
     p[3] = (uint8_t)(v >> 24);
 }
 
-static uint32_t get32(const uint8_t *p) {
-    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
-}
-
 static uint32_t fbits(float f) {
     uint32_t u;
     memcpy(&u, &f, sizeof u);
@@ -152,7 +151,8 @@ static uint32_t align4(uint32_t n) { return (n + 3u) & ~3u; }
 
 static uint32_t params_block_bytes(void) { return REC_HDR + align4(40u + (uint32_t)sizeof(hf_flight_params_t)) + 4u; }
 static uint32_t data_need(const hf_recorder_config_t *c) {
-    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + REC_TICK_MAX + 8u + 4u;
+    /* the block closes after the tick that fills it, or up to REC_DEFER_MAX ticks later */
+    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX + 8u + 4u;
 }
 static uint32_t snap_need(void) { return REC_HDR + REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t)) + 4u; }
 
@@ -343,7 +343,7 @@ HF_REC_INLINE bool to_ucount(float x, float inv_lsb, float lsb, int32_t *c) {
 
 /* --- PARAMS block ------------------------------------------------------------------------- */
 
-static void write_params(hf_recorder_t *r) {
+HF_COLD static void write_params(hf_recorder_t *r) {
     uint8_t *b = r->mem;
     uint32_t n = (uint32_t)sizeof(hf_flight_params_t);
     uint32_t len = align4(40u + n);
@@ -369,7 +369,7 @@ static void write_params(hf_recorder_t *r) {
     put32(p + len, crc ^ 0xFFFFFFFFu);
 }
 
-bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_recorder_config_t *c,
+HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_recorder_config_t *c,
                       const hf_flight_t *f) {
     memset(r, 0, sizeof(*r));
     const uint32_t one = 1u;
@@ -377,7 +377,7 @@ bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_record
     if (!mem || !c || !f || ((uintptr_t)mem & 3u) != 0u) return false;
     /* a block's payload length is a u16: block_bytes plus the state header and one tick's worst case */
     if (c->season > HF_REC_SEASON_MAX || c->block_bytes < 64u ||
-        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - REC_TICK_MAX - 16u || c->block_ticks == 0u ||
+        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
         (c->snapshot_chunk & 3u) != 0u || (c->snapshot_every > 0u && c->snapshot_chunk == 0u))
         return false;
     if (!(c->gyro_lsb_rads > 0.0f) || !(c->acc_lsb_ms2 > 0.0f) || !(c->tof_lsb_m > 0.0f)) return false;
@@ -401,6 +401,43 @@ bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const hf_record
     write_params(r);
     r->ok = true;
     return true;
+}
+
+/* Word copy (both 4-byte aligned): on the M4 24 words per pass, two LDM/STM pairs of twelve
+ * registers (a snapshot, ~3 KB, in 32 passes: ~200 instructions instead of ~400 with one pair of
+ * eight). */
+static void copy_words(void *dst, const void *src, uint32_t n) {
+    uint32_t *d = dst;
+    const uint32_t *s = src;
+#if defined(__arm__) && defined(__thumb2__)
+    for (; n >= 24u; n -= 24u)
+        __asm__ volatile("ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}"
+                         : "+r"(d), "+r"(s)
+                         :
+                         : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "lr", "memory");
+#endif
+    while (n--) *d++ = *s++;
+}
+
+/* Zero n words (4-byte aligned): on the M4 four words per STM (the block state that restarts
+ * with each data block, ~45 words: newlib-nano's memset took ~115 instructions). */
+static void zero_words(void *dst, uint32_t n) {
+#if defined(__arm__) && defined(__thumb2__)
+    uint32_t *d = dst;
+    uint32_t q = n / 4u;
+    if (q)
+        __asm__ volatile("movs r2, #0\n\tmovs r3, #0\n\tmovs r4, #0\n\tmovs r5, #0\n"
+                         "1:\n\tstmia %0!, {r2, r3, r4, r5}\n\tsubs %1, %1, #1\n\tbne 1b"
+                         : "+r"(d), "+r"(q)
+                         :
+                         : "r2", "r3", "r4", "r5", "cc", "memory");
+    for (n &= 3u; n; --n) *d++ = 0u;
+#else
+    memset(dst, 0, 4u * n);
+#endif
 }
 
 /* --- data blocks -------------------------------------------------------------------------- */
@@ -431,7 +468,7 @@ static void open_data_block(hf_recorder_t *r) {
     for (int i = 0; i < (HF_REC_STREAMS + 4) / 4; ++i) bw_word(&b, r->rk.w[i]); /* little-endian: k[4i] low */
     /* 5 + 3 + 2 + 4 words = 56 bytes = REC_STATE */
     bw_store(&b, r);
-    memset(&r->bs, 0, sizeof(r->bs)); /* partitions, predictor costs, IMU count, previous command */
+    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* partitions, predictor costs, IMU count, previous command */
     r->open = true;
 }
 
@@ -450,11 +487,12 @@ static void close_data_block(hf_recorder_t *r) {
     r->seq++;
     r->open = false;
     /* next block: the predictor that cost less on this one's samples (after the warm-up) */
-    uint8_t m = 0u;
-    if (r->cfg.season > 0u)
-        for (int c = 0; c < HF_REC_IMU_CH; ++c)
-            if (r->bs.cost_season[c] < r->bs.cost_prev[c]) m = (uint8_t)(m | (1u << c));
-    r->pred_mask = m;
+    uint32_t m = 0u;
+    if (r->cfg.season > 0u) {
+#pragma GCC unroll 6
+        for (int c = 0; c < HF_REC_IMU_CH; ++c) m |= (uint32_t)(r->bs.cost_season[c] < r->bs.cost_prev[c]) << c;
+    }
+    r->pred_mask = (uint8_t)m;
     if (r->cfg.snapshot_every > 0u && ++r->blocks_since_snap >= r->cfg.snapshot_every) {
         r->blocks_since_snap = 0u;
         write_snapshot(r);
@@ -476,21 +514,6 @@ static void snapshot_crc_step(hf_recorder_t *r, uint32_t max_bytes) {
                    0u, r->snap_crc);
         r->snap_pending = false;
     }
-}
-
-/* Word copy (both 4-byte aligned): eight words per LDM/STM pair on the M4. */
-static void copy_words(void *dst, const void *src, uint32_t n) {
-    uint32_t *d = dst;
-    const uint32_t *s = src;
-#if defined(__arm__) && defined(__thumb2__)
-    for (; n >= 8u; n -= 8u)
-        __asm__ volatile("ldmia %1!, {r2, r3, r4, r5, r6, r8, r10, r12}\n\t"
-                         "stmia %0!, {r2, r3, r4, r5, r6, r8, r10, r12}"
-                         : "+r"(d), "+r"(s)
-                         :
-                         : "r2", "r3", "r4", "r5", "r6", "r8", "r10", "r12", "memory");
-#endif
-    while (n--) *d++ = *s++;
 }
 
 /* The state after the tick just logged: replay loads it and continues with the next tick. */
@@ -539,35 +562,33 @@ static uint32_t cmd_word(const hf_command_t *c, size_t i) {
     return w;
 }
 
-/* The command's fields in declaration order (replay.py: COMMAND_FIELDS): 1 = u8, 4 = float. */
-static const uint8_t cmd_field_off[19] = {
-    (uint8_t)offsetof(hf_command_t, request),
-    (uint8_t)offsetof(hf_command_t, target_m), (uint8_t)(offsetof(hf_command_t, target_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, target_m) + 8u), (uint8_t)offsetof(hf_command_t, target_yaw_rad),
-    (uint8_t)offsetof(hf_command_t, traj_kind),
-    (uint8_t)offsetof(hf_command_t, traj_a_m), (uint8_t)(offsetof(hf_command_t, traj_a_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, traj_a_m) + 8u),
-    (uint8_t)offsetof(hf_command_t, traj_b_m), (uint8_t)(offsetof(hf_command_t, traj_b_m) + 4u),
-    (uint8_t)(offsetof(hf_command_t, traj_b_m) + 8u),
-    (uint8_t)offsetof(hf_command_t, traj_period_s), (uint8_t)offsetof(hf_command_t, traj_transition_s),
-    (uint8_t)offsetof(hf_command_t, traj_yaw_per_rev),
-    (uint8_t)offsetof(hf_command_t, rate), (uint8_t)(offsetof(hf_command_t, rate) + 4u),
-    (uint8_t)(offsetof(hf_command_t, rate) + 8u), (uint8_t)(offsetof(hf_command_t, rate) + 12u),
-};
-static const uint8_t cmd_field_size[19] = {1, 4, 4, 4, 4, 1, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 4};
+/* The command's fields in declaration order (replay.py: COMMAND_FIELDS) are its words in order:
+ * field k is word k, a float, except fields 0 (request, byte 1 of word 0; byte 0 is fresh) and 5
+ * (traj_kind, byte 0 of word 5), u8s alone in their words with padding. So the field-by-field
+ * comparison is a masked comparison of words. */
+_Static_assert(sizeof(hf_command_t) == 19u * 4u && offsetof(hf_command_t, request) == 1u &&
+                   offsetof(hf_command_t, target_m) == 4u && offsetof(hf_command_t, target_yaw_rad) == 16u &&
+                   offsetof(hf_command_t, traj_kind) == 20u && offsetof(hf_command_t, traj_a_m) == 24u &&
+                   offsetof(hf_command_t, traj_b_m) == 36u && offsetof(hf_command_t, traj_period_s) == 48u &&
+                   offsetof(hf_command_t, traj_transition_s) == 52u &&
+                   offsetof(hf_command_t, traj_yaw_per_rev) == 56u && offsetof(hf_command_t, rate) == 60u,
+               "hf_command_t: field k is word k (the recorder's command coding)");
+#define CMD_REQUEST_MASK 0x0000FF00u /* word 0: request */
+#define CMD_KIND_MASK 0x000000FFu    /* word 5: traj_kind */
 
-static uint32_t cmd_field(const hf_command_t *c, int i) {
-    const uint8_t *p = (const uint8_t *)c + cmd_field_off[i];
-    return cmd_field_size[i] == 1u ? (uint32_t)p[0] : get32(p);
-}
-
-static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c) {
+/* The fields that changed (word XORs d, masked): a 19-bit mask, then each changed field, 8 bits
+ * for the u8s, 32 for the floats (replay.py decodes it). */
+static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c, const uint32_t d[CMD_WORDS]) {
     uint32_t mask = 0u;
-    for (int i = 0; i < 19; ++i)
-        if (cmd_field(c, i) != cmd_field(&r->bs.cmd_prev, i)) mask |= 1u << i;
+    for (uint32_t k = 0; k < CMD_WORDS; ++k)
+        if (d[k]) mask |= 1u << k; /* d[0] and d[5] are masked to their u8 field already */
     bw_put(b, mask, 19u);
-    for (int i = 0; i < 19; ++i)
-        if (mask & (1u << i)) bw_put(b, cmd_field(c, i), cmd_field_size[i] == 1u ? 8u : 32u);
+    for (uint32_t m = mask; m; m &= m - 1u) {
+        uint32_t k = (uint32_t)__builtin_ctz(m), w = cmd_word(c, k);
+        if (k == 0u) bw_put(b, (w & CMD_REQUEST_MASK) >> 8, 8u);
+        else if (k == 5u) bw_put(b, w & CMD_KIND_MASK, 8u);
+        else bw_put(b, w, 32u);
+    }
     r->bs.cmd_prev = *c;
 }
 
@@ -603,8 +624,16 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (!r->ok || !in) return;
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
-    if (r->snap_pending) snapshot_crc_step(r, r->cfg.snapshot_chunk);
-    if (!r->open) open_data_block(r);
+    /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
+     * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
+     * flow frame (this function codes them), or where hf_flight_step worked on a measurement
+     * (tick_work: a flow frame's step or a ToF sample), or (for the seal below) whose own coding
+     * was long (a command change, events, raw samples): those are the heaviest ticks. At most
+     * REC_DEFER_MAX ticks (then the work runs anyway). */
+    bool busy = in->tof_new || in->flow_new || (r->flight && r->flight->tick_work != 0u);
+    const bool flow_step = r->flight && (r->flight->tick_work & 1u) != 0u; /* the flight's largest item */
+    bool block_work = !r->open; /* a block opens (after a snapshot) or closes on this tick */
+    if (block_work) open_data_block(r);
 
     /* what is unusual about this tick */
     uint32_t flags = 0u;
@@ -625,16 +654,24 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
     uint8_t fresh = cmd->fresh ? 1u : 0u;
+    uint32_t cdiff[CMD_WORDS];
     if (fresh) {
         /* The command's body is what the flight software reads only on a fresh tick
          * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
          * the last stored body on the other ticks (the digest proves that is all it read). */
         flags |= F_FRESH;
         uint32_t diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
-        for (size_t i = 1; i < CMD_WORDS; ++i) diff |= cmd_word(cmd, i) ^ cmd_word(&r->bs.cmd_prev, i);
+        cdiff[0] = diff;
+        for (uint32_t k = 1; k < CMD_WORDS; ++k) {
+            cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
+            diff |= cdiff[k];
+        }
         if (diff) flags |= F_CMD;
+        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
+        cdiff[5] &= CMD_KIND_MASK;
     }
     if (r->n_events) flags |= F_EVENT;
+    if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
 
     bw_t b;
     bw_load(&b, r);
@@ -741,7 +778,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         rice_run(r, &b, S_FLOW_OFF, fl, 4u);
     }
 
-    if (flags & F_CMD) write_command(r, &b, cmd);
+    if (flags & F_CMD) write_command(r, &b, cmd, cdiff);
 
     if (flags & F_EVENT) {
         bw_put(&b, (uint32_t)r->n_events - 1u, 2u);
@@ -761,7 +798,29 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     r->n_ticks++;
     r->tick_index++;
     uint32_t bytes = r->wp - (r->blk + REC_HDR) + ((r->nbits + 7u) >> 3);
-    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) close_data_block(r);
+    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
+        /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
+         * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
+        if (!busy || (r->close_deferred >= REC_DEFER_MAX && !flow_step) ||
+            r->close_deferred >= 2u * REC_DEFER_MAX) {
+            const uint32_t seq = r->seq;
+            close_data_block(r);
+            if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */
+            r->close_deferred = 0u;
+            block_work = true;
+        } else {
+            r->close_deferred++;
+        }
+    }
+    /* a snapshot's CRC, a chunk a tick, on ticks without the block work and not busy */
+    if (r->snap_pending) {
+        if ((!busy && !block_work) || r->snap_deferred >= REC_DEFER_MAX) {
+            snapshot_crc_step(r, r->cfg.snapshot_chunk);
+            r->snap_deferred = 0u;
+        } else {
+            r->snap_deferred++;
+        }
+    }
 }
 
 void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
@@ -787,7 +846,7 @@ uint32_t hf_recorder_used_bytes(const hf_recorder_t *r) {
     return (r->wrap_end - r->tail) + r->head;
 }
 
-size_t hf_recorder_dump(const hf_recorder_t *r, void (*write)(void *ctx, const uint8_t *data, size_t n),
+HF_COLD size_t hf_recorder_dump(const hf_recorder_t *r, void (*write)(void *ctx, const uint8_t *data, size_t n),
                         void *ctx) {
     if (!r->ok || !write) return 0u;
     size_t total = 0u;
