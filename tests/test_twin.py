@@ -78,7 +78,7 @@ DISCRETE = [
     "mode", "fault", "drive_enabled", "cmd.mode", "cmd.activity", "cmd.airborne", "cmd.lateral_engaged",
     "cmd.link_hold", "cmd.takeoff_aborts", "alt.accepted", "alt.rejected", "alt.surface_steps", "alt.valid",
     "alt.last_status", "tof_meas.status", "lat.accepted", "lat.rejected", "lat.valid", "lat.last_status",
-    "flow_meas.status", "pos_ctl.saturated", "alloc.saturation", "alloc.ok", "att.rejected_samples",
+    "flow_meas.status", "flow_meas.bound_axes", "pos_ctl.saturated", "alloc.saturation", "alloc.ok", "att.rejected_samples",
     "att.initialized", "gyro_hist.head", "gyro_hist.count", "gyro_hist.t_us", "nonfinite_inputs", "ticks",
     "last_t_us", "last_flow_t_us",
 ]
@@ -409,3 +409,18 @@ def test_nav_source_0_ignores_the_external_pose(stack):
     b = fw.Flight(params).run(_with_external_pose(s), s.commands, RECORD)
     for name in a:
         assert np.array_equal(np.asarray(a[name]), np.asarray(b[name])), name
+
+
+def test_twin_agrees_with_c_on_saturated_flow():
+    """A clamped flow axis kept as a one-sided bound (flow.sat_frac, lateral.c's per-axis update):
+    with the limit lowered to 0.3 rad/s the hover's flow crosses 0.85 x 0.3 on many frames, so the
+    bound path runs often (> 30 frames, checked) under the same C-twin bounds as the hover."""
+    params = dict(fw.default_params("hoverfly"), **{"flow.max_rate_rads": 0.3})
+    s = streams.takeoff_hover_land(0, params=params)
+    rec = sorted(set(RECORD) | {"flow_meas.bound_axes"})
+    c = fw.Flight(params).run(s.inputs, s.commands, rec)
+    r = ref.Flight(params).run(s.inputs, s.commands, rec)
+    assert violations(c, r) == []
+    assert np.array_equal(c["flow_meas.bound_axes"], r["flow_meas.bound_axes"])
+    new_frame = np.r_[False, np.diff(c["lat.accepted"] + c["lat.rejected"]) > 0]
+    assert np.sum(new_frame & (c["flow_meas.bound_axes"] != 0)) > 30

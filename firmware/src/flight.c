@@ -61,6 +61,9 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
                                                PAA3905 below its 80 mm focus (squal ~20-45 at 5 cm)
                                                was gated often: hover_5cm 3.8 -> 2.1 cm at 5 */
         p->flow.max_rate_rads = 7.4f;       /* PAA3905 datasheet max flow */
+        p->flow.sat_frac = 0.85f;           /* a clamped axis reads down to ~0.9 of the limit here (one
+                                               tick of report jitter on a 10 ms frame: -17 %; the
+                                               count limit floors; scale error): keep it as a bound */
         p->flow.min_height_m = 0.003f;      /* camera practically on the floor: the image is meaningless */
         p->lateral.drag_per_s = p->position.drag_per_s;
         p->lateral.gate_sigma = 5.0f;

@@ -124,8 +124,17 @@ static void test_flow_gates(void) {
     hf_vec3_t z = hf_v3(0, 0, 0);
     hf_quat_t q = hf_q_identity();
     CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 2, 0.01f, z, z, 0.05f, q).status == HF_FLOW_REJECT_QUALITY);
-    /* 40 counts in 10 ms = 8.5 rad/s > 7.4 rad/s: the sensor saturates */
+    /* 40 counts in 10 ms = 8.5 rad/s > 7.4 rad/s: the sensor saturates. The hoverfly stack keeps
+     * the clamped axis as a bound (bit 0), the other axis as a measurement; with sat_frac 0 the
+     * frame is rejected */
+    hf_flow_measurement_t ms = hf_flow_measure(&fp.flow, NULL, &cal, 40, 0, 100, 0.01f, z, z, 0.05f, q);
+    CHECK(ms.status == HF_FLOW_OK && ms.bound_axes == 1u);
+    /* 31 counts = 6.6 rad/s: at >= 0.85 x 7.4 = 6.29 rad/s, a reading a clamped axis gives */
+    CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 0, -31, 100, 0.01f, z, z, 0.05f, q).bound_axes == 2u);
+    CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 29, 0, 100, 0.01f, z, z, 0.05f, q).bound_axes == 0u);
+    fp.flow.sat_frac = 0.0f;
     CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 40, 0, 100, 0.01f, z, z, 0.05f, q).status == HF_FLOW_REJECT_SATURATED);
+    fp.flow.sat_frac = 0.85f;
     CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 100, 0.01f, z, z, 0.007f, q).status == HF_FLOW_REJECT_HEIGHT);
     CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 100, 0.0f, z, z, 0.05f, q).status == HF_FLOW_REJECT_WINDOW);
     CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 100, 0.01f, z, z, NAN, q).status == HF_FLOW_REJECT_VALUE);
@@ -194,7 +203,49 @@ static void test_lateral_gate_cannot_lock_out(void) {
     CHECK(s.gate_run == 0);
 }
 
+/* A clamped axis is a lower bound: it moves an estimate that violates it (to the bound, as a
+ * measurement there: the estimate ends between the prior and the bound, never beyond it), leaves
+ * one that satisfies it alone, and the other axis is still a measurement. */
+static void test_lateral_saturated_axis_is_a_bound(void) {
+    hf_flight_params_t fp;
+    hf_flight_params_default(&fp, HF_STACK_HOVERFLY);
+    hf_lateral_t s;
+    hf_lateral_init(&s, &fp.lateral);
+    hf_lateral_reset(&s, 0, 0);
+    s.v_ms[0] = 0.1f;
+    s.v_ms[1] = 0.0f;
+    s.P[0][0] = s.P[1][1] = 0.01f * 0.01f;
+    hf_flow_measurement_t m;
+    memset(&m, 0, sizeof(m));
+    m.status = HF_FLOW_OK;
+    m.sigma_ms = 0.01f;
+    m.bound_axes = 1u;
+    m.rate_rads[0] = 7.0f;   /* clamped forward: the robot moves at least 0.3 m/s along body x */
+    m.v_body_ms[0] = 0.3f;
+    m.v_body_ms[1] = 0.05f;  /* y measured */
+    CHECK(hf_lateral_update(&s, &m, hf_q_identity(), 0.0f));
+    /* scalar updates with P = sigma^2: half way from the prior to the bound / the measurement.
+     * A bound 20 sigma away is used (ungated); the joint update would have rejected the frame */
+    CHECK_NEAR(s.v_ms[0], 0.2, 1e-5);
+    CHECK_NEAR(s.v_ms[1], 0.025, 1e-5);
+    CHECK(s.gate_run == 0);
+    /* an estimate beyond the bound: the bound says nothing, the estimate stays */
+    s.v_ms[0] = 0.5f;
+    CHECK(hf_lateral_update(&s, &m, hf_q_identity(), 0.0f));
+    CHECK_NEAR(s.v_ms[0], 0.5, 1e-6);
+    /* the sign of the clamped rate gives the bound's direction: -0.3 bounds from below in -x */
+    m.rate_rads[0] = -7.0f;
+    m.v_body_ms[0] = -0.3f;
+    s.v_ms[0] = -0.5f;
+    CHECK(hf_lateral_update(&s, &m, hf_q_identity(), 0.0f));
+    CHECK_NEAR(s.v_ms[0], -0.5, 1e-6);
+    s.v_ms[0] = 0.0f;
+    hf_lateral_update(&s, &m, hf_q_identity(), 0.0f);
+    CHECK(s.v_ms[0] < -0.01f && s.v_ms[0] > -0.3f);
+}
+
 int main(void) {
+    RUN_TEST(test_lateral_saturated_axis_is_a_bound);
     RUN_TEST(test_lateral_gate_cannot_lock_out);
     RUN_TEST(test_derotation_cancels_rotation);
     RUN_TEST(test_recovers_velocity_with_lever_arm);

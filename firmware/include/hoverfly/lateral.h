@@ -12,6 +12,10 @@
  * so the velocity is re-initialised from the measurement, v = H^-1 (y - R^T[0:2, 2] vz), with
  * P = sigma^2 I, and gate_resets counts it.
  *
+ * A frame with a clamped axis (mm_flow.h, bound_axes; the hoverfly stack) is used axis by axis:
+ * a measured axis as a scalar update (gated), a bound only where the estimate violates it, as a
+ * measurement at the bound (ungated).
+ *
  * Coast: when flow is rejected (saturated above max_rate, out of focus below min_height, low
  * surface quality, tilt) the filter keeps predicting with the thrust-tilt model and drag, so the
  * velocity decays towards what the commanded tilt sustains and P grows; position keeps integrating.

@@ -23,6 +23,16 @@
  * Gating, beside the model: surface quality below min_squal, |phi/T| above max_rate (the sensor
  * saturates), camera height below min_height (out of focus) or above max_height, tilt beyond
  * max_tilt, an empty or over-long window, non-finite values.
+ *
+ * Saturation as a bound (sat_frac > 0): a PAA3905-class sensor clamps each axis's counts at its
+ * max rate, so a clamped axis reads LOW and passes a |phi/T| > max_rate test (the flight software
+ * measures T between reports on its tick grid, one tick longer than the frame for most reports,
+ * and its scale differs from the sensor's by a few %: a clamped 7.4 rad/s reads ~6.8 rad/s).
+ * With sat_frac > 0, an axis reading |phi/T| >= sat_frac * max_rate is taken as clamped: the true
+ * rate is at least the reading, in its sign, so its v_body_ms is a one-sided bound
+ *   sign(phi) * v_true >= sign(phi) * v_body_ms   (bit i of bound_axes)
+ * and the frame is not rejected: the other axis is still a measurement (lateral.h uses a bound
+ * only where the estimate violates it). sat_frac = 0: the whole frame is rejected above max_rate.
  */
 #ifndef HOVERFLY_MM_FLOW_H
 #define HOVERFLY_MM_FLOW_H
@@ -59,6 +69,8 @@ typedef struct {
     float noise_rads;        /* 1-sigma flow-rate noise besides quantisation */
     float use_lever_arm;     /* 1: include (w x r); 0: ignore the lever arm */
     float use_window;        /* 1: derotate with gyro over the shifted window; 0: instantaneous rate */
+    float sat_frac;          /* > 0: an axis at >= sat_frac * max_rate is a lower bound (see above);
+                                0: a frame above max_rate is rejected */
 } hf_flow_params_t;
 
 typedef enum {
@@ -77,6 +89,7 @@ typedef struct {
     float rate_rads[2];      /* calibrated flow rate phi/T */
     float derot_rads[2];     /* mean body rate (w_x, w_y) used for derotation */
     uint8_t status;          /* hf_flow_status_t */
+    uint8_t bound_axes;      /* bit i: axis i clamped, v_body_ms[i] a bound in the sign of rate_rads[i] */
 } hf_flow_measurement_t;
 
 /* The parameters' trigonometry, computed once (hf_flow_trig_init, at hf_flight_init) instead of on

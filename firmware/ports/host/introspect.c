@@ -152,7 +152,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
     X(T, FA, flow.lever_m) X(T, F, flow.latency_s) X(T, F, flow.min_squal)                         \
     X(T, F, flow.max_rate_rads) X(T, F, flow.min_height_m) X(T, F, flow.max_height_m)              \
     X(T, F, flow.max_tilt_rad) X(T, F, flow.max_window_s) X(T, F, flow.noise_rads)                 \
-    X(T, F, flow.use_lever_arm) X(T, F, flow.use_window)                                           \
+    X(T, F, flow.use_lever_arm) X(T, F, flow.use_window) X(T, F, flow.sat_frac)                    \
     X(T, F, lateral.accel_noise_ms2) X(T, F, lateral.drag_per_s) X(T, F, lateral.gate_sigma)       \
     X(T, F, lateral.stale_s) X(T, F, lateral.p0_v_m2s2) X(T, F, lateral.gate_reset_after)          \
     X(T, F, commander.takeoff_height_m) X(T, F, commander.takeoff_s)                               \
@@ -239,7 +239,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, U32, lat.rejected) X(T, U8, lat.last_status) X(T, B, lat.valid)                            \
     X(T, U32, lat.gate_run) X(T, U32, lat.gate_resets)                                             \
     X(T, FA, flow_meas.v_body_ms) X(T, F, flow_meas.sigma_ms) X(T, FA, flow_meas.rate_rads)        \
-    X(T, FA, flow_meas.derot_rads) X(T, U8, flow_meas.status)                                       \
+    X(T, FA, flow_meas.derot_rads) X(T, U8, flow_meas.status) X(T, U8, flow_meas.bound_axes)        \
     /* commander */                                                                                \
     X(T, SKIP, cmd.p) X(T, U8, cmd.mode) X(T, U8, cmd.activity) X(T, FA, cmd.sp.pos_m)              \
     X(T, FA, cmd.sp.vel_ms) X(T, FA, cmd.sp.acc_ms2) X(T, F, cmd.sp.yaw_rad)                       \

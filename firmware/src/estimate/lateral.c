@@ -47,6 +47,59 @@ void hf_lateral_predict(hf_lateral_t *s, float dt, float ax, float ay) {
     if (s->since_update_s > s->p.stale_s) s->valid = false;
 }
 
+/* A frame with a clamped axis (mm_flow.h, bound_axes): one scalar update per axis, in order x, y
+ * (with R = sigma^2 I the sequential updates are the joint one). A measured axis is gated as the
+ * joint update is; a bound is used only where the estimate violates it, as a measurement at the
+ * bound (the estimate is moved to where the sensor says the robot at least is; a satisfied bound
+ * counts as an accepted, consistent frame) and is not gated:
+ * a clamped reading is not an outlier, and during a long saturation the model error it corrects
+ * can exceed any gate. Neither path counts towards the gate's lock-out run. */
+static bool update_bounded(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_vec3_t bx, hf_vec3_t by,
+                           float vz) {
+    const float r = m->sigma_ms * m->sigma_ms;
+    bool used = false;
+    for (int i = 0; i < 2; ++i) {
+        const hf_vec3_t b = i == 0 ? bx : by;
+        const float h0 = b.x, h1 = b.y;
+        const float nu = m->v_body_ms[i] - (h0 * s->v_ms[0] + h1 * s->v_ms[1] + b.z * vz);
+        s->last_innovation_ms[i] = nu;
+        const float ph0 = s->P[0][0] * h0 + s->P[0][1] * h1; /* P h^T */
+        const float ph1 = s->P[1][0] * h0 + s->P[1][1] * h1;
+        const float S = h0 * ph0 + h1 * ph1 + r;
+        if (!(S > 0.0f)) continue;
+        if ((m->bound_axes >> i) & 1u) {
+            const float sgn = m->rate_rads[i] < 0.0f ? -1.0f : 1.0f;
+            if (!(sgn * nu > 0.0f)) { /* the estimate already satisfies the bound: consistent */
+                used = true;
+                continue;
+            }
+        } else if (s->p.gate_sigma > 0.0f && nu * nu > s->p.gate_sigma * s->p.gate_sigma * S) {
+            continue;
+        }
+        const float k0 = ph0 / S, k1 = ph1 / S;
+        s->v_ms[0] += k0 * nu;
+        s->v_ms[1] += k1 * nu;
+        float n00 = s->P[0][0] - k0 * ph0;
+        float n01 = s->P[0][1] - k0 * ph1;
+        float n11 = s->P[1][1] - k1 * ph1;
+        if (n00 < 1e-10f) n00 = 1e-10f;
+        if (n11 < 1e-10f) n11 = 1e-10f;
+        s->P[0][0] = n00;
+        s->P[0][1] = n01;
+        s->P[1][0] = n01;
+        s->P[1][1] = n11;
+        used = true;
+    }
+    if (!used) {
+        s->rejected++;
+        return false;
+    }
+    s->since_update_s = 0.0f;
+    s->valid = true;
+    s->accepted++;
+    return true;
+}
+
 bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_t q, float vz) {
     s->last_status = m->status;
     if (m->status != HF_FLOW_OK) {
@@ -56,6 +109,7 @@ bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_
     /* rows of R^T: body x and y axes expressed in the world frame */
     hf_vec3_t bx = hf_q_rotate(q, hf_v3(1.0f, 0.0f, 0.0f));
     hf_vec3_t by = hf_q_rotate(q, hf_v3(0.0f, 1.0f, 0.0f));
+    if (m->bound_axes != 0u) return update_bounded(s, m, bx, by, vz);
     float H[2][2] = {{bx.x, bx.y}, {by.x, by.y}};
     float nu0 = m->v_body_ms[0] - (H[0][0] * s->v_ms[0] + H[0][1] * s->v_ms[1] + bx.z * vz);
     float nu1 = m->v_body_ms[1] - (H[1][0] * s->v_ms[0] + H[1][1] * s->v_ms[1] + by.z * vz);

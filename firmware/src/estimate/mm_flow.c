@@ -64,6 +64,7 @@ void hf_flow_params_default(hf_flow_params_t *p) {
     p->noise_rads = 0.05f;    /* assumption: texture-dependent flow noise besides quantisation */
     p->use_lever_arm = 0.0f;
     p->use_window = 0.0f;
+    p->sat_frac = 0.0f;       /* paper configuration: no saturation model */
 }
 
 void hf_flow_trig_init(hf_flow_trig_t *t, const hf_flow_params_t *p) { t->cos_max_tilt = hf_cosf(p->max_tilt_rad); }
@@ -108,7 +109,11 @@ hf_flow_measurement_t hf_flow_measure(const hf_flow_params_t *p, const hf_flow_t
     }
     float ar0 = m.rate_rads[0] < 0.0f ? -m.rate_rads[0] : m.rate_rads[0];
     float ar1 = m.rate_rads[1] < 0.0f ? -m.rate_rads[1] : m.rate_rads[1];
-    if (ar0 > p->max_rate_rads || ar1 > p->max_rate_rads) {
+    if (p->sat_frac > 0.0f) {
+        /* a clamped axis reads low: keep it as a lower bound instead of a measurement */
+        float lim = p->sat_frac * p->max_rate_rads;
+        m.bound_axes = (uint8_t)((ar0 >= lim ? 1u : 0u) | (ar1 >= lim ? 2u : 0u));
+    } else if (ar0 > p->max_rate_rads || ar1 > p->max_rate_rads) {
         m.status = HF_FLOW_REJECT_SATURATED;
         return m;
     }

@@ -79,6 +79,8 @@ class Lateral:
         # rows of R^T: body x and y axes expressed in the world frame
         bx = m.q_rotate(q, (1.0, 0.0, 0.0))
         by = m.q_rotate(q, (0.0, 1.0, 0.0))
+        if meas.bound_axes:
+            return self._update_bounded(meas, bx, by, vz_ms)
         H = ((bx[0], bx[1]), (by[0], by[1]))
         v, P = self.v_ms, self.P
         nu0 = meas.v_body_ms[0] - (H[0][0] * v[0] + H[0][1] * v[1] + bx[2] * vz_ms)
@@ -124,6 +126,43 @@ class Lateral:
         n00 = max(n00, 1e-10)
         n11 = max(n11, 1e-10)
         self.P = [[n00, n01], [n01, n11]]
+        self.since_update_s = 0.0
+        self.valid = True
+        self.accepted += 1
+        return True
+
+    def _update_bounded(self, meas: FlowMeasurement, bx, by, vz_ms: float) -> bool:
+        """A frame with a clamped axis: one scalar update per axis, x then y; a measured axis
+        gated, a bound used (ungated) only where the estimate violates it (lateral.c)."""
+        r = meas.sigma_ms * meas.sigma_ms
+        used = False
+        for i, b in enumerate((bx, by)):
+            h0, h1 = b[0], b[1]
+            v, P = self.v_ms, self.P
+            nu = meas.v_body_ms[i] - (h0 * v[0] + h1 * v[1] + b[2] * vz_ms)
+            self.last_innovation_ms[i] = nu
+            ph0 = P[0][0] * h0 + P[0][1] * h1
+            ph1 = P[1][0] * h0 + P[1][1] * h1
+            S = h0 * ph0 + h1 * ph1 + r
+            if not (S > 0.0):
+                continue
+            if (meas.bound_axes >> i) & 1:
+                sgn = -1.0 if meas.rate_rads[i] < 0.0 else 1.0
+                if not (sgn * nu > 0.0):  # the estimate already satisfies the bound: consistent
+                    used = True
+                    continue
+            elif self.p.gate_sigma > 0.0 and nu * nu > self.p.gate_sigma * self.p.gate_sigma * S:
+                continue
+            k0, k1 = ph0 / S, ph1 / S
+            self.v_ms = [v[0] + k0 * nu, v[1] + k1 * nu]
+            n00 = max(P[0][0] - k0 * ph0, 1e-10)
+            n01 = P[0][1] - k0 * ph1
+            n11 = max(P[1][1] - k1 * ph1, 1e-10)
+            self.P = [[n00, n01], [n01, n11]]
+            used = True
+        if not used:
+            self.rejected += 1
+            return False
         self.since_update_s = 0.0
         self.valid = True
         self.accepted += 1

@@ -95,6 +95,7 @@ class FlowParams:
     noise_rads: float
     use_lever_arm: float
     use_window: float
+    sat_frac: float
 
     @classmethod
     def from_flat(cls, flat, prefix="flow"):
@@ -119,6 +120,7 @@ class FlowMeasurement:
     rate_rads: list = field(default_factory=lambda: [0.0, 0.0])
     derot_rads: list = field(default_factory=lambda: [0.0, 0.0])
     status: int = FLOW_OK
+    bound_axes: int = 0   # bit i: axis i clamped, v_body_ms[i] a bound in the sign of rate_rads[i]
 
 
 def measure(p: FlowParams, cal, dx: int, dy: int, squal: int, window_s: float, w_window_rad: m.Vec3,
@@ -148,7 +150,12 @@ def measure(p: FlowParams, cal, dx: int, dy: int, squal: int, window_s: float, w
     if float(squal) < p.min_squal:
         meas.status = FLOW_REJECT_QUALITY
         return meas
-    if abs(meas.rate_rads[0]) > p.max_rate_rads or abs(meas.rate_rads[1]) > p.max_rate_rads:
+    ar0, ar1 = abs(meas.rate_rads[0]), abs(meas.rate_rads[1])
+    if p.sat_frac > 0.0:
+        # a clamped axis reads low: keep it as a lower bound instead of a measurement
+        lim = p.sat_frac * p.max_rate_rads
+        meas.bound_axes = (1 if ar0 >= lim else 0) | (2 if ar1 >= lim else 0)
+    elif ar0 > p.max_rate_rads or ar1 > p.max_rate_rads:
         meas.status = FLOW_REJECT_SATURATED
         return meas
     r33 = m.q_body_z_in_world(q)[2]
