@@ -54,6 +54,9 @@ CONTINUOUS = [
     # lateral KF from integer flow counts and float32 gyro, in a world frame that carries the yaw
     # walk; measured 4.6e-8 m/s
     ("lat.v_ms", ALL, 3e-7),
+    # the tilt-bias states (hoverfly stack): a sum of small float32 gain x innovation terms over
+    # ~1000 flow updates, never re-anchored; measured 4.5e-6 m/s^2 (seed 3) of ~0.1 m/s^2
+    ("lat.bias_ms2", ALL, 3e-5),
     # plain integration of that velocity; measured 5.6e-8 m
     ("lat.pos_m", ALL, 3e-7),
     # setpoint: float32 min-jerk climb and the land descent summed tick by tick; measured 2.4e-7 m

@@ -68,6 +68,13 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         p->lateral.drag_per_s = p->position.drag_per_s;
         p->lateral.gate_sigma = 5.0f;
         p->lateral.gate_reset_after = 10.0f; /* 0.1 s of rejected good flow at 100 fps */
+        /* tilt-bias states: the IMU's tilt against the thrust axis, which the attitude filter
+         * cannot see, learned from the flow (lateral.h). Prior 0.3 m/s^2 (1.75 deg: zero-g offset
+         * and mounting of a hand-assembled board); a slow random walk (thermal drift), 0.03
+         * m/s^2/sqrt(s); hover_5cm moves < 2 % over 0.01-0.1 */
+        p->lateral.bias_noise_ms2 = 0.03f;
+        p->lateral.p0_bias_ms2 = 0.3f;
+        p->lateral.max_bias_ms2 = 1.0f;      /* ~6 deg: beyond any plausible board tilt */
     }
 }
 

@@ -244,7 +244,53 @@ static void test_lateral_saturated_axis_is_a_bound(void) {
     CHECK(s.v_ms[0] < -0.01f && s.v_ms[0] > -0.3f);
 }
 
+/* The tilt-bias states learn an acceleration the model misses. The robot hovers (true v = 0) while
+ * the model, fed a level thrust axis, is off by a 1.4 deg tilt the attitude filter cannot see:
+ * predicted a = 0 but the flow shows no motion only because the real tilt is commanded to cancel
+ * it. Here the equivalent: the model predicts 0.25 m/s^2 that is not there (bias -0.25 cancels it),
+ * flow at 100 Hz says v = 0. Within 10 s the bias is -0.25 to 2 %, the velocity error under
+ * 0.3 mm/s; with the bias states off the filter sits at the steady offset a dt (1 - K) / K (1.8
+ * mm/s here, 1.8 cm of drift in 10 s: a hover's slow drift). The heading frame: yawed 90 deg,
+ * the same world error is learned on the other bias axis (b_heading = Rz^T b_world). */
+static void test_lateral_bias_states_learn_a_tilt(void) {
+    for (int yawed = 0; yawed < 2; ++yawed) {
+        hf_flight_params_t fp;
+        hf_flight_params_default(&fp, HF_STACK_HOVERFLY);
+        hf_lateral_t s;
+        hf_lateral_init(&s, &fp.lateral);
+        hf_lateral_reset(&s, 0, 0);
+        hf_quat_t q = hf_q_from_euler(0.0f, 0.0f, yawed ? 1.5707963f : 0.0f);
+        hf_flow_measurement_t m;
+        memset(&m, 0, sizeof(m));
+        m.status = HF_FLOW_OK;
+        m.sigma_ms = 0.005f;
+        for (int k = 0; k < 4800; ++k) {
+            hf_lateral_predict(&s, 1.0f / 480.0f, 0.25f, 0.0f);
+            if (k % 5 == 4) hf_lateral_update(&s, &m, q, 0.0f);
+        }
+        CHECK_NEAR(s.bias_ms2[yawed ? 1 : 0], yawed ? 0.25 : -0.25, 0.005);
+        CHECK_NEAR(s.bias_ms2[yawed ? 0 : 1], 0.0, 0.005);
+        CHECK(fabs(s.v_ms[0]) < 0.0003 && fabs(s.v_ms[1]) < 0.0003);
+    }
+    hf_flight_params_t fp;
+    hf_flight_params_default(&fp, HF_STACK_HOVERFLY);
+    fp.lateral.bias_noise_ms2 = 0.0f;
+    hf_lateral_t s;
+    hf_lateral_init(&s, &fp.lateral);
+    hf_lateral_reset(&s, 0, 0);
+    hf_flow_measurement_t m;
+    memset(&m, 0, sizeof(m));
+    m.status = HF_FLOW_OK;
+    m.sigma_ms = 0.005f;
+    for (int k = 0; k < 4800; ++k) {
+        hf_lateral_predict(&s, 1.0f / 480.0f, 0.25f, 0.0f);
+        if (k % 5 == 4) hf_lateral_update(&s, &m, hf_q_identity(), 0.0f);
+    }
+    CHECK(s.v_ms[0] > 0.0015f && s.bias_ms2[0] == 0.0f);
+}
+
 int main(void) {
+    RUN_TEST(test_lateral_bias_states_learn_a_tilt);
     RUN_TEST(test_lateral_saturated_axis_is_a_bound);
     RUN_TEST(test_lateral_gate_cannot_lock_out);
     RUN_TEST(test_derotation_cancels_rotation);

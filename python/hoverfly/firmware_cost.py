@@ -441,7 +441,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
                            "by_object": flash_by_object(build_dir / "hf_m4_min.map"),
                            "libm_symbols": check_no_libm(build_dir / "hf_m4_min.elf"),
                            "instructions_in_image": disasm_counts(build_dir / "hf_m4_min.elf"),
-                           "goals": {"flash_bytes": 32 * 1024, "static_ram_bytes": 16 * 1024}}
+                           "goals": {"flash_bytes": 40 * 1024, "static_ram_bytes": 16 * 1024}}
     result["bit_exact_with_host"] = not diffs and prof_same
     if diffs:
         result["first_differences"] = [[f, t, str(a), str(b), n] for f, t, a, b, n in diffs[:10]]

@@ -22,6 +22,17 @@
  * After stale_s without an accepted sample, valid goes false.
  *
  * Position: x += vx dt (the paper's plain integration); origin set by hf_lateral_reset.
+ *
+ * Tilt-bias states (bias_noise_ms2 > 0; the hoverfly stack): x = [vx, vy, bx, by], b an
+ * acceleration the thrust-tilt model misses, held in the HEADING frame (yaw psi of the last flow
+ * update) because its main source is body-fixed: an IMU tilt against the thrust axis (zero-g
+ * offset, mounting) that the attitude filter reads as level, g * tilt = 0.25 m/s^2 for 1.4 deg.
+ *   v += (a_xy + Rz(psi) b) dt,  b a random walk of density bias_noise_ms2 (m/s^2 / sqrt(s))
+ *   F = [[d I, dt Rz], [0, I]],  P = F P F^T + diag((q_acc dt)^2 I, bias_noise^2 dt I)
+ * with P = [[P (vv), Pvb], [Pvb^T, Pbb]]; a flow update corrects b through Pvb (H = [H_v, 0]). It
+ * also absorbs any slow world-steady force (tether, a module's lift mismatch not trimmed out).
+ * |b| is clamped at max_bias_ms2 per component. bias_noise_ms2 = 0: the 2-state filter, exactly
+ * as before. hf_lateral_reset keeps b (a property of the robot) and zeroes Pvb.
  */
 #ifndef HOVERFLY_LATERAL_H
 #define HOVERFLY_LATERAL_H
@@ -36,6 +47,9 @@ typedef struct {
     float p0_v_m2s2;
     float gate_reset_after;  /* consecutive gate rejections of good-quality flow after which the
                                 velocity is re-initialised from the measurement (0 = never) */
+    float bias_noise_ms2;    /* tilt-bias random walk, m/s^2 per sqrt(s) (0 = no bias states) */
+    float p0_bias_ms2;       /* 1-sigma prior of each bias component (m/s^2) */
+    float max_bias_ms2;      /* clamp on each component (m/s^2) */
 } hf_lateral_params_t;
 
 typedef struct {
@@ -50,6 +64,10 @@ typedef struct {
     bool valid;
     uint32_t gate_run;       /* consecutive innovation-gate rejections */
     uint32_t gate_resets;    /* re-initialisations from the measurement */
+    float bias_ms2[2];       /* tilt-bias acceleration, heading frame (bias_noise_ms2 > 0) */
+    float Pvb[2][2];         /* cov(v world, b heading) */
+    float Pbb[2][2];
+    float heading_cs[2];     /* cos, sin of the heading at the last flow update */
 } hf_lateral_t;
 
 void hf_lateral_params_default(hf_lateral_params_t *p);

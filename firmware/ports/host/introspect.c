@@ -155,6 +155,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
     X(T, F, flow.use_lever_arm) X(T, F, flow.use_window) X(T, F, flow.sat_frac)                    \
     X(T, F, lateral.accel_noise_ms2) X(T, F, lateral.drag_per_s) X(T, F, lateral.gate_sigma)       \
     X(T, F, lateral.stale_s) X(T, F, lateral.p0_v_m2s2) X(T, F, lateral.gate_reset_after)          \
+    X(T, F, lateral.bias_noise_ms2) X(T, F, lateral.p0_bias_ms2) X(T, F, lateral.max_bias_ms2)     \
     X(T, F, commander.takeoff_height_m) X(T, F, commander.takeoff_s)                               \
     X(T, F, commander.lateral_engage_m) X(T, F, commander.liftoff_m)                               \
     X(T, F, commander.takeoff_abort_s) X(T, F, commander.takeoff_tolerance_m)                      \
@@ -237,7 +238,8 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, SKIP, lat.p) X(T, FA, lat.v_ms) X(T, FA, lat.pos_m) X(T, FA2, lat.P)                      \
     X(T, FA, lat.last_innovation_ms) X(T, F, lat.since_update_s) X(T, U32, lat.accepted)           \
     X(T, U32, lat.rejected) X(T, U8, lat.last_status) X(T, B, lat.valid)                            \
-    X(T, U32, lat.gate_run) X(T, U32, lat.gate_resets)                                             \
+    X(T, U32, lat.gate_run) X(T, U32, lat.gate_resets) X(T, FA, lat.bias_ms2)                      \
+    X(T, FA2, lat.Pvb) X(T, FA2, lat.Pbb) X(T, FA, lat.heading_cs)                                 \
     X(T, FA, flow_meas.v_body_ms) X(T, F, flow_meas.sigma_ms) X(T, FA, flow_meas.rate_rads)        \
     X(T, FA, flow_meas.derot_rads) X(T, U8, flow_meas.status) X(T, U8, flow_meas.bound_axes)        \
     /* commander */                                                                                \

@@ -11,6 +11,16 @@ void hf_lateral_params_default(hf_lateral_params_t *p) {
     p->stale_s = 0.5f;
     p->p0_v_m2s2 = 1e-4f;
     p->gate_reset_after = 0.0f;
+    p->bias_noise_ms2 = 0.0f;  /* paper: no bias states */
+    p->p0_bias_ms2 = 0.0f;
+    p->max_bias_ms2 = 1.0f;
+}
+
+static bool has_bias(const hf_lateral_t *s) { return s->p.bias_noise_ms2 > 0.0f; }
+
+static float clamp_bias(const hf_lateral_t *s, float b) {
+    const float m = s->p.max_bias_ms2;
+    return b > m ? m : (b < -m ? -m : b);
 }
 
 void hf_lateral_reset(hf_lateral_t *s, float x_m, float y_m) {
@@ -22,6 +32,7 @@ void hf_lateral_reset(hf_lateral_t *s, float x_m, float y_m) {
     s->P[0][1] = 0.0f;
     s->P[1][0] = 0.0f;
     s->P[1][1] = s->p.p0_v_m2s2;
+    memset(s->Pvb, 0, sizeof(s->Pvb)); /* the bias (a property of the robot) and Pbb are kept */
     s->since_update_s = 0.0f;
     s->valid = true;
 }
@@ -31,10 +42,18 @@ void hf_lateral_init(hf_lateral_t *s, const hf_lateral_params_t *p) {
     s->p = *p;
     hf_lateral_reset(s, 0.0f, 0.0f);
     s->valid = false;
+    s->Pbb[0][0] = s->p.p0_bias_ms2 * s->p.p0_bias_ms2;
+    s->Pbb[1][1] = s->Pbb[0][0];
+    s->heading_cs[0] = 1.0f;
 }
 
 void hf_lateral_predict(hf_lateral_t *s, float dt, float ax, float ay) {
     float damp = 1.0f - s->p.drag_per_s * dt;
+    const float c = s->heading_cs[0], sn = s->heading_cs[1];
+    if (has_bias(s)) { /* the model's acceleration plus the bias, turned into the world frame */
+        ax += c * s->bias_ms2[0] - sn * s->bias_ms2[1];
+        ay += sn * s->bias_ms2[0] + c * s->bias_ms2[1];
+    }
     s->v_ms[0] = s->v_ms[0] * damp + ax * dt;
     s->v_ms[1] = s->v_ms[1] * damp + ay * dt;
     float q = s->p.accel_noise_ms2 * dt;
@@ -43,6 +62,32 @@ void hf_lateral_predict(hf_lateral_t *s, float dt, float ax, float ay) {
     s->P[0][1] = s->P[0][1] * d2;
     s->P[1][0] = s->P[0][1];
     s->P[1][1] = s->P[1][1] * d2 + q * q;
+    if (has_bias(s)) {
+        /* F P F^T, F = [[d I, dt Rz], [0, I]], from the old Pvb and Pbb */
+        float M[2][2], N[2][2], W[2][2];
+        for (int i = 0; i < 2; ++i) {
+            M[i][0] = s->Pvb[i][0] * c - s->Pvb[i][1] * sn; /* Pvb Rz^T */
+            M[i][1] = s->Pvb[i][0] * sn + s->Pvb[i][1] * c;
+        }
+        for (int j = 0; j < 2; ++j) {
+            N[0][j] = c * s->Pbb[0][j] - sn * s->Pbb[1][j]; /* Rz Pbb */
+            N[1][j] = sn * s->Pbb[0][j] + c * s->Pbb[1][j];
+        }
+        for (int i = 0; i < 2; ++i) {
+            W[i][0] = N[i][0] * c - N[i][1] * sn; /* Rz Pbb Rz^T */
+            W[i][1] = N[i][0] * sn + N[i][1] * c;
+        }
+        const float ddt = damp * dt, dt2 = dt * dt;
+        s->P[0][0] += ddt * (M[0][0] + M[0][0]) + dt2 * W[0][0];
+        s->P[0][1] += ddt * (M[0][1] + M[1][0]) + dt2 * W[0][1];
+        s->P[1][1] += ddt * (M[1][1] + M[1][1]) + dt2 * W[1][1];
+        s->P[1][0] = s->P[0][1];
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j) s->Pvb[i][j] = damp * s->Pvb[i][j] + dt * N[i][j];
+        const float qb2 = s->p.bias_noise_ms2 * s->p.bias_noise_ms2 * dt;
+        s->Pbb[0][0] += qb2;
+        s->Pbb[1][1] += qb2;
+    }
     s->since_update_s += dt;
     if (s->since_update_s > s->p.stale_s) s->valid = false;
 }
@@ -77,6 +122,22 @@ static bool update_bounded(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_v
             continue;
         }
         const float k0 = ph0 / S, k1 = ph1 / S;
+        if (has_bias(s)) {
+            const float bh0 = s->Pvb[0][0] * h0 + s->Pvb[1][0] * h1; /* Pvb^T h^T */
+            const float bh1 = s->Pvb[0][1] * h0 + s->Pvb[1][1] * h1;
+            const float kb0 = bh0 / S, kb1 = bh1 / S;
+            s->bias_ms2[0] = clamp_bias(s, s->bias_ms2[0] + kb0 * nu);
+            s->bias_ms2[1] = clamp_bias(s, s->bias_ms2[1] + kb1 * nu);
+            s->Pvb[0][0] -= k0 * bh0;
+            s->Pvb[0][1] -= k0 * bh1;
+            s->Pvb[1][0] -= k1 * bh0;
+            s->Pvb[1][1] -= k1 * bh1;
+            const float b01 = s->Pbb[0][1] - kb0 * bh1;
+            s->Pbb[0][0] -= kb0 * bh0;
+            s->Pbb[1][1] -= kb1 * bh1;
+            s->Pbb[0][1] = b01;
+            s->Pbb[1][0] = b01;
+        }
         s->v_ms[0] += k0 * nu;
         s->v_ms[1] += k1 * nu;
         float n00 = s->P[0][0] - k0 * ph0;
@@ -109,6 +170,14 @@ bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_
     /* rows of R^T: body x and y axes expressed in the world frame */
     hf_vec3_t bx = hf_q_rotate(q, hf_v3(1.0f, 0.0f, 0.0f));
     hf_vec3_t by = hf_q_rotate(q, hf_v3(0.0f, 1.0f, 0.0f));
+    if (has_bias(s)) { /* the heading frame of the bias: the body x axis, levelled */
+        const float n2 = bx.x * bx.x + bx.y * bx.y;
+        if (n2 > 0.01f) {
+            const float inv = 1.0f / hf_sqrtf(n2);
+            s->heading_cs[0] = bx.x * inv;
+            s->heading_cs[1] = bx.y * inv;
+        }
+    }
     if (m->bound_axes != 0u) return update_bounded(s, m, bx, by, vz);
     float H[2][2] = {{bx.x, bx.y}, {by.x, by.y}};
     float nu0 = m->v_body_ms[0] - (H[0][0] * s->v_ms[0] + H[0][1] * s->v_ms[1] + bx.z * vz);
@@ -145,6 +214,7 @@ bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_
                 s->P[0][1] = 0.0f;
                 s->P[1][0] = 0.0f;
                 s->P[1][1] = r;
+                memset(s->Pvb, 0, sizeof(s->Pvb));
                 s->gate_run = 0;
                 s->gate_resets++;
                 s->since_update_s = 0.0f;
@@ -162,6 +232,27 @@ bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_
     for (int i = 0; i < 2; ++i) {
         K[i][0] = PHt[i][0] * i00 + PHt[i][1] * i01;
         K[i][1] = PHt[i][0] * i01 + PHt[i][1] * i11;
+    }
+    if (has_bias(s)) {
+        /* Kb = Pvb^T H^T S^-1; Pvb -= K (H Pvb); Pbb -= Kb (H Pvb), with H Pvb = BHt^T */
+        float BHt[2][2], Kb[2][2];
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j) BHt[i][j] = s->Pvb[0][i] * H[j][0] + s->Pvb[1][i] * H[j][1];
+        for (int i = 0; i < 2; ++i) {
+            Kb[i][0] = BHt[i][0] * i00 + BHt[i][1] * i01;
+            Kb[i][1] = BHt[i][0] * i01 + BHt[i][1] * i11;
+        }
+        s->bias_ms2[0] = clamp_bias(s, s->bias_ms2[0] + Kb[0][0] * nu0 + Kb[0][1] * nu1);
+        s->bias_ms2[1] = clamp_bias(s, s->bias_ms2[1] + Kb[1][0] * nu0 + Kb[1][1] * nu1);
+        for (int i = 0; i < 2; ++i)
+            for (int j = 0; j < 2; ++j) s->Pvb[i][j] -= K[i][0] * BHt[j][0] + K[i][1] * BHt[j][1];
+        const float b00 = s->Pbb[0][0] - (Kb[0][0] * BHt[0][0] + Kb[0][1] * BHt[0][1]);
+        const float b01 = s->Pbb[0][1] - (Kb[0][0] * BHt[1][0] + Kb[0][1] * BHt[1][1]);
+        const float b11 = s->Pbb[1][1] - (Kb[1][0] * BHt[1][0] + Kb[1][1] * BHt[1][1]);
+        s->Pbb[0][0] = b00 < 1e-10f ? 1e-10f : b00;
+        s->Pbb[0][1] = b01;
+        s->Pbb[1][0] = b01;
+        s->Pbb[1][1] = b11 < 1e-10f ? 1e-10f : b11;
     }
     s->v_ms[0] += K[0][0] * nu0 + K[0][1] * nu1;
     s->v_ms[1] += K[1][0] * nu0 + K[1][1] * nu1;
