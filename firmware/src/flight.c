@@ -75,6 +75,12 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         p->lateral.bias_noise_ms2 = 0.03f;
         p->lateral.p0_bias_ms2 = 0.3f;
         p->lateral.max_bias_ms2 = 1.0f;      /* ~6 deg: beyond any plausible board tilt */
+        /* position integral: what rejects the real robot's slow lateral disturbance (the trim
+         * tilt it flies with until the integral has learned it). Tuned on hover_5cm only (seeds
+         * 0-4, lateral RMS 1.48 / 0.95 / 0.70 / 0.59 / 0.59 / 0.60 cm at ki 3 / 6 / 10 / 15 / 20 /
+         * 30): the smallest gain on the plateau, kp / ki = 0.8 s, well inside the Routh bound
+         * kp kd = 72 > ki */
+        p->position.ki_xy = 15.0f;
     }
 }
 
