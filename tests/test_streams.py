@@ -159,7 +159,7 @@ def test_flow_counts_invert_through_the_flight_softwares_model(sign_x, sign_y, s
         cfg.flow_rad_per_count, sign_x, sign_y, 1.0 if swap else 0.0)
     p = mm_flow.FlowParams(lever_m=cfg.flow_lever_m, latency_s=0.0, min_squal=0.0, max_rate_rads=100.0,
                            min_height_m=0.0, max_height_m=10.0, max_tilt_rad=1.0, max_window_s=0.1,
-                           noise_rads=0.0, use_lever_arm=1.0, use_window=1.0)
+                           noise_rads=0.0, use_lever_arm=1.0, use_window=1.0, sat_frac=0.0)
     k, dx, dy = _frames(s)
     window = s.truth["flow_window_s"][k]
     for j in range(1, len(k)):

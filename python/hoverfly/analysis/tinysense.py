@@ -102,6 +102,11 @@ CRAZYFLIE_OVERRIDES = {
     "cal.flow_swap_xy": 0.0,
     "cal.tof_offset_m": 0.0,
     "lateral.drag_per_s": 0.0,               # the tilt model carries the Crazyflie (TILT_GAIN)
+    "lateral.bias_noise_ms2": 0.0,           # no tilt-bias states: the process input is the
+                                             # Crazyflie EKF's pitch (its accelerometer offset is
+                                             # its own business) times the identified tilt gain,
+                                             # an error that scales with the manoeuvre; learned as
+                                             # an additive bias it lags: exp2 0.0762 vs 0.0711 m/s
     "altitude.accel_noise_ms2": 5.0,         # no process input (the log has no accelerometer or
                                              # thrust): all vertical acceleration is "noise"
     "safety.max_dt_s": 0.01,
