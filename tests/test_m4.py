@@ -117,6 +117,7 @@ def test_footprint_no_libm(build):
     assert ops["vfma"] == ops["vfms"] == ops["vfnma"] == ops["vfnms"] == 0  # no fused multiply-add
     fp = firmware_cost.footprint(elf)
     assert fp["recorder_buffer_bytes"] == 200 * 1024
+    # the goals: flash at most 32 KB, static RAM at most 16 KB besides the recorder buffer
     assert fp["flash_bytes"] <= 32 * 1024, fp
     assert fp["static_ram_bytes"] <= 16 * 1024, fp
 

@@ -67,10 +67,26 @@ void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
                                                PAA3905 below its 80 mm focus (squal ~20-45 at 5 cm)
                                                was gated often: hover_5cm 3.8 -> 2.1 cm at 5 */
         p->flow.max_rate_rads = 7.4f;       /* PAA3905 datasheet max flow */
+        p->flow.sat_frac = 0.85f;           /* a clamped axis reads down to ~0.9 of the limit here (one
+                                               tick of report jitter on a 10 ms frame: -17 %; the
+                                               count limit floors; scale error): keep it as a bound */
         p->flow.min_height_m = 0.003f;      /* camera practically on the floor: the image is meaningless */
         p->lateral.drag_per_s = p->position.drag_per_s;
         p->lateral.gate_sigma = 5.0f;
         p->lateral.gate_reset_after = 10.0f; /* 0.1 s of rejected good flow at 100 fps */
+        /* tilt-bias states: the IMU's tilt against the thrust axis, which the attitude filter
+         * cannot see, learned from the flow (lateral.h). Prior 0.3 m/s^2 (1.75 deg: zero-g offset
+         * and mounting of a hand-assembled board); a slow random walk (thermal drift), 0.03
+         * m/s^2/sqrt(s); hover_5cm moves < 2 % over 0.01-0.1 */
+        p->lateral.bias_noise_ms2 = 0.03f;
+        p->lateral.p0_bias_ms2 = 0.3f;
+        p->lateral.max_bias_ms2 = 1.0f;      /* ~6 deg: beyond any plausible board tilt */
+        /* position integral: what rejects the real robot's slow lateral disturbance (the trim
+         * tilt it flies with until the integral has learned it). Tuned on hover_5cm only (seeds
+         * 0-4, lateral RMS 1.48 / 0.95 / 0.70 / 0.59 / 0.59 / 0.60 cm at ki 3 / 6 / 10 / 15 / 20 /
+         * 30): the smallest gain on the plateau, kp / ki = 0.8 s, well inside the Routh bound
+         * kp kd = 72 > ki */
+        p->position.ki_xy = 15.0f;
     }
 }
 
