@@ -21,7 +21,7 @@
  * leave ~5 ticks for its arrival and two steps) */
 #define HF_FLOW_MAX_WAIT 1u
 
-void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
+HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
     p->stack = (float)stack;
     hf_attitude_params_default(&p->attitude);
@@ -113,7 +113,7 @@ HF_COLD bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
     return ok;
 }
 
-static void reinit_estimators(hf_flight_t *f) {
+HF_COLD __attribute__((noinline)) static void reinit_estimators(hf_flight_t *f) {
     hf_vec3_t bias = f->att.bias_prior_rads;
     hf_attitude_init(&f->att, &f->params.attitude, bias);
     hf_gyro_history_init(&f->gyro_hist);

@@ -128,6 +128,8 @@ typedef struct {
     uint32_t ev_value[HF_REC_MAX_EVENTS];
     /* statistics */
     uint32_t evicted_blocks, dropped_events, escapes;
+    /* CRC-32 byte table, built by hf_recorder_init (in RAM rather than flash) */
+    uint32_t crc_table[256];
 } hf_recorder_t;
 
 /* 200 KB ring, 480 Hz, an ICM-42688-class IMU at +-2000 deg/s and +-16 g, a mm ToF. */

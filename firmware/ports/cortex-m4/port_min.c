@@ -150,29 +150,15 @@ int hf_port_start(void) {
         hf_recorder_finish(&g_rec);
         (void)hf_recorder_dump(&g_rec, hf_port_storage_write, &dumped);
     }
+    uint32_t a = SYST_CVR, b = SYST_CVR;
+    /* the summary line, "HFMIN ticks=N step_max=N ...": labels and values from one table */
+    static const char *const label[] = {"HFMIN ticks=", " step_max=", " rec_max=", " tick_max=", " worst_tick=",
+                                        " step_sum=", " rec_sum=", " empty=", " stack=", " dump="};
+    const uint32_t value[] = {g_tick, step_max, rec_max, tick_max, worst, (uint32_t)step_sum, (uint32_t)rec_sum,
+                              cm4_systick_elapsed(a, b), stack_used_bytes(), dumped};
     static char line[256];
     char *p = line;
-    p = put_text(p, "HFMIN ticks=");
-    p = put_u32(p, g_tick);
-    p = put_text(p, " step_max=");
-    p = put_u32(p, step_max);
-    p = put_text(p, " rec_max=");
-    p = put_u32(p, rec_max);
-    p = put_text(p, " tick_max=");
-    p = put_u32(p, tick_max);
-    p = put_text(p, " worst_tick=");
-    p = put_u32(p, worst);
-    p = put_text(p, " step_sum=");
-    p = put_u32(p, (uint32_t)step_sum);
-    p = put_text(p, " rec_sum=");
-    p = put_u32(p, (uint32_t)rec_sum);
-    p = put_text(p, " empty=");
-    uint32_t a = SYST_CVR, b = SYST_CVR;
-    p = put_u32(p, cm4_systick_elapsed(a, b));
-    p = put_text(p, " stack=");
-    p = put_u32(p, stack_used_bytes());
-    p = put_text(p, " dump=");
-    p = put_u32(p, dumped);
+    for (unsigned i = 0; i < sizeof value / sizeof value[0]; ++i) p = put_u32(put_text(p, label[i]), value[i]);
     p = put_text(p, "\n");
     *p = '\0';
     semihost(0x04, line);

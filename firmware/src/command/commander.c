@@ -63,7 +63,7 @@ bool hf_commander_on_ground(const hf_commander_t *s) {
            (s->mode == HF_MODE_TAKEOFF && !s->airborne);
 }
 
-static void start_activity(hf_commander_t *s, uint8_t activity) {
+HF_COLD __attribute__((noinline)) static void start_activity(hf_commander_t *s, uint8_t activity) {
     s->activity = activity;
     s->t_activity_s = 0.0f;
     s->activity_start_us = s->now_us;
@@ -72,7 +72,7 @@ static void start_activity(hf_commander_t *s, uint8_t activity) {
     s->start_yaw_rad = s->sp.yaw_rad;
 }
 
-static void start_landing(hf_commander_t *s) {
+HF_COLD __attribute__((noinline)) static void start_landing(hf_commander_t *s) {
     s->mode = HF_MODE_LANDING;
     s->land_timer_s = 0.0f;
     s->activity = HF_REQ_LAND;
@@ -83,7 +83,7 @@ static void start_landing(hf_commander_t *s) {
     s->sp.yaw_rate_rads = 0.0f;
 }
 
-static void handle_request(hf_commander_t *s, const hf_command_t *c, const hf_nav_t *nav) {
+HF_COLD __attribute__((noinline)) static void handle_request(hf_commander_t *s, const hf_command_t *c, const hf_nav_t *nav) {
     switch (c->request) {
     case HF_REQ_DISARM: hf_commander_disarm(s); break;
     case HF_REQ_TAKEOFF:
