@@ -1,0 +1,108 @@
+"""System identification of the twin from flight logs (docs/identify.md).
+
+    from hoverfly.identify import identify
+    res = identify("rec.bin", "mocap.csv", robot="hsiao2026", config="with_mcu")
+    res.estimates["lift_scale"].value, res.not_identified, res.report()
+
+One file per quantity group: delays.py (actuator lag), lift.py (per-module lift scale), trims.py
+(attitude and torque trim, gyro bias at rest and in flight), damping.py (counter-force, rotational
+damping, inertia), flow.py (flow scale, axes, latency), tof.py (ToF offset, delay), vibration.py
+(spectrum at the IMU); report.py (the report), writer.py (the fitted robot description),
+twin.py (the proof on a perturbed twin)."""
+from __future__ import annotations
+
+import dataclasses
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .stats import Estimate, IdentifyError, NotIdentified
+
+__all__ = ["identify", "Identification", "IdentifyError", "Estimate", "NotIdentified"]
+
+
+@dataclasses.dataclass
+class Identification:
+    source: str
+    mocap_source: Optional[str]
+    robot: object
+    estimates: Dict[str, Estimate]
+    not_identified: List[NotIdentified]
+    info: dict
+
+    def value(self, name):
+        e = self.estimates.get(name)
+        return None if e is None else e.value
+
+    def as_dict(self) -> dict:
+        return {"log": self.source, "mocap": self.mocap_source, "info": self.info,
+                "estimates": {k: e.as_dict() for k, e in self.estimates.items()},
+                "not_identified": [n.as_dict() for n in self.not_identified]}
+
+    def report(self) -> str:
+        from .report import text_report
+
+        return text_report(self)
+
+
+def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "with_mcu",
+             n_boot: int = 100) -> Identification:
+    """Everything the log (and mocap) can excite, each with a 1-sigma uncertainty."""
+    from ..robot import load_robot
+    from . import damping, data, delays, flow, lift, tof, trims, vibration
+    from .model import Geometry
+
+    rb = load_robot(robot, config) if not hasattr(robot, "plant_params") else robot
+    geo = Geometry(rb)
+    fd = data.load(log_path, mocap_path)
+    est: Dict[str, Estimate] = {}
+    nid: List[NotIdentified] = []
+
+    def put(x):
+        for e in (x if isinstance(x, list) else [x]):
+            if e is None:
+                continue
+            (est.__setitem__(e.name, e) if isinstance(e, Estimate) else nid.append(e))
+
+    tau_e = delays.actuator_delay(fd, geo, n_boot)
+    put(tau_e)
+    tau = tau_e.value if isinstance(tau_e, Estimate) else geo.dea_tau_s
+    k_e, L = lift.lift_scale(fd, geo, tau, n_boot)
+    put(k_e)
+    put(trims.attitude_trim(fd, n_boot))
+    put(trims.torque_trim(fd, n_boot))
+    put(trims.rest_gyro_bias(fd))
+    put(trims.flight_gyro_bias(fd, n_boot))
+    if isinstance(k_e, Estimate):
+        k = np.asarray(k_e.value, float)
+        b_e, b = damping.translational(fd, geo, L, k, n_boot)
+        put(b_e)
+        put(damping.rotational(fd, geo, L, k, b if b is not None else geo.drag_n_s_per_m, n_boot))
+    put(flow.flow_calibration(fd, geo, n_boot))
+    put(tof.tof_ground_offset(fd, geo))
+    put(tof.tof_flight(fd, geo, n_boot))
+    put(vibration.spectrum(fd))
+    if fd.mocap is None:
+        nid.append(NotIdentified("mocap_latency_s", "delays", "no motion capture"))
+    else:
+        est["mocap_clock_offset_s"] = Estimate(
+            "mocap_clock_offset_s", fd.mocap.offset_s, 1.0 / fd.mocap.rate_hz / 10.0, "s",
+            "cross-correlation of |gyro| and |mocap rate| (analysis.sync)", "delays",
+            "t_log = t_mocap + offset: clock offset plus the capture-to-file latency (the two cannot be told "
+            f"apart); peak correlation {fd.mocap.sync_score:.3f}; marker-to-body rotation {fd.mocap.marker_rot_deg:.2f} deg applied")
+    for name, why in (
+        ("mass_kg", "only lift / mass is observable: the lift scales are relative to the description's mass"),
+        ("acc_bias_ms2, imu_rot_rpy_rad (apart)", "a tilted IMU and an accelerometer bias give the same mean "
+                                                  "specific force: identified together as the attitude trim"),
+        ("gyro_scale_err, acc_scale_err", "no independent rate or acceleration reference of 1 % accuracy"),
+        ("imu yaw mounting", "no calibration or log signal undoes or shows a yaw of the IMU board"),
+        ("ripple_lift_frac, ripple_drag_frac", "only their product with vibration_gain reaches the IMU; the "
+                                               "spectrum is reported instead"),
+        ("ge_max_gain, tether", "the flight stays above 2 cm lift-centre height and near the anchor: neither "
+                                "is excited"),
+    ):
+        nid.append(NotIdentified(name, "not excited", why))
+    info = {"ticks": fd.n, "seconds": round(fd.n * fd.dt, 3), "flying_s": round(float(fd.flying.sum() * fd.dt), 3),
+            "dump_complete": fd.complete, "dump_stop": fd.stop, "robot": rb.name, "config": rb.config,
+            "robot_path": str(rb.path)}
+    return Identification(str(log_path), None if mocap_path is None else str(mocap_path), rb, est, nid, info)
