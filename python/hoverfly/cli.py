@@ -19,6 +19,8 @@
     hoverfly estimate-attitude IN.npz OUT.npz           the C attitude filter over an IMU recording
     hoverfly validate broad DIR [--json]                BROAD trials: ours, the paper's, VQF, ahrs Mahony/Madgwick
     hoverfly validate tinysense DIR [--json]            a TinySense Crazyflie flight: altitude, forward velocity
+    hoverfly identify LOG [MOCAP] --robot R --out FITTED.toml   fit the twin to a flight log (docs/identify.md)
+    hoverfly sim2real LOG MOCAP --robot FITTED.toml [--plots DIR] [--json]   twin vs flight prediction errors
     hoverfly version
 """
 
@@ -254,6 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     _analysis_commands.add_parsers(sub)
     # --- end real data ---
+
+    # --- identification: identify, sim2real (hoverfly/identify/commands.py) ---
+    from .identify import commands as _identify_commands
+
+    _identify_commands.add_parsers(sub)
+    # --- end identification ---
 
     p = sub.add_parser("version", help="print the version")
     p.set_defaults(func=_cmd_version)

@@ -55,6 +55,7 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
     rb = load_robot(robot, config) if not hasattr(robot, "plant_params") else robot
     geo = Geometry(rb)
     fd = data.load(log_path, mocap_path)
+    fd.walk_rads = float(geo.plant.get("gyro_bias_walk", 0.0))
     est: Dict[str, Estimate] = {}
     nid: List[NotIdentified] = []
 

@@ -28,6 +28,12 @@ from .stats import Estimate, NotIdentified, block_bootstrap, blocks, butterworth
 LP_HZ = 8.0
 ROT_LP_HZ = 12.0
 MAX_REL_SIGMA_DAMPING = 0.30
+# systematic floors added (in quadrature) to the bootstrap spread: the accelerometer's and gyro's
+# scale tolerance (~1 %, sensors.imu.*_scale_err) for b; for the inertia the bias measured on the
+# perturbed twin with the true lifts and lag (1-3 %: the gyro scale and the 8 Hz smoothing of the
+# motion-capture velocity in the counter-force torque)
+SCALE_SYS = 0.01
+INERTIA_SYS = 0.03
 
 
 def _velocity_body(fd):
@@ -70,8 +76,8 @@ def translational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, n_boot: int =
     def fit(rr):
         # common b, one intercept per axis
         A = np.zeros((2 * len(rr), 3))
-        A[: len(rr), 0] = -X[rr, 0]
-        A[len(rr):, 0] = -X[rr, 1]
+        A[: len(rr), 0] = X[rr, 0]      # X is the force per unit b (already opposing the motion)
+        A[len(rr):, 0] = X[rr, 1]
         A[: len(rr), 1] = 1.0
         A[len(rr):, 2] = 1.0
         c, *_ = np.linalg.lstsq(A, np.concatenate([y[rr, 0], y[rr, 1]]), rcond=None)
@@ -79,13 +85,18 @@ def translational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, n_boot: int =
 
     blks = blocks(rows, fs, 1.0)
     est, sd = block_bootstrap(fit, blks, n_boot)
-    return Estimate("drag_n_s_per_m", float(est[0]), float(sd[0]), "N s/m",
+    sig = float(np.hypot(sd[0], SCALE_SYS * est[0]))
+    return Estimate("drag_n_s_per_m", float(est[0]), sig, "N s/m",
                     "body x/y accelerometer against the counter-force model", "damping",
                     f"velocity from {vsrc}; {speed * 100:.1f} cm/s rms horizontal; intercepts "
                     f"{est[1] / geo.mass_kg:+.3f}, {est[2] / geo.mass_kg:+.3f} m/s^2"), float(est[0])
 
 
 def rotational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, b: float, n_boot: int = 200):
+    """Inertia with the counter-force torque modelled (b from translational()); an extra rate
+    damping per axis as a free regressor, kept only where the bootstrap pins it to 30 %: the
+    attitude loop's own rate feedback makes the torque nearly collinear with the rate, which on
+    the roll and pitch axes leaves the extra damping unidentifiable."""
     fs = 1.0 / fd.dt
     rows = fd.flying_rows(1.0)
     if rows.size < 3 * fs:
@@ -95,34 +106,56 @@ def rotational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, b: float, n_boot
     d_imu = butterworth2_delay_s(geo.imu_lpf_hz)
     w = lowpass(fd.inputs["gyro_rads"], ROT_LP_HZ, fs)
     wdot = np.gradient(w, fd.dt, axis=0)
-    Lk = L * k[None, :]
-    tau = Lk @ geo.arm                          # (N, 3) lift torque
     w_true = delay(w, -d_imu, fd.dt)
-    _, T_v = drag_wrench(geo, Lk, vb, np.zeros_like(vb))   # translation part of the counter-force torque
-    tau_model = lowpass(delay(tau + b * T_v, d_imu - 0.5 * fd.dt, fd.dt), ROT_LP_HZ, fs)
-    out_J, out_D, sJ, sD = np.full(3, np.nan), np.full(3, np.nan), np.full(3, np.nan), np.full(3, np.nan)
-    blks = blocks(rows, fs, 1.0)
+    Lk = L * k[None, :]
+    _, T_d = drag_wrench(geo, Lk, vb, w_true)
+    tau_model = lowpass(delay(Lk @ geo.arm + b * T_d, d_imu - 0.5 * fd.dt, fd.dt), ROT_LP_HZ, fs)
+    # the counter-force's own rate damping (per unit rate, from the geometry and b)
+    D_cf = np.zeros(3)
     for j in range(3):
-        def fit(rr, j=j):
+        e = np.zeros((1, 3))
+        e[0, j] = 1.0
+        _, t1 = drag_wrench(geo, np.full((1, 4), geo.hover_lift_n), np.zeros((1, 3)), e)
+        D_cf[j] = -b * t1[0, j]
+    blks = blocks(rows, fs, 1.0)
+    J, sJ, Dx, sDx = (np.full(3, np.nan) for _ in range(4))
+    for j in range(3):
+        def fit_free(rr, j=j):
             A = np.column_stack([tau_model[rr, j], -w[rr, j], np.ones(len(rr))])
             c, *_ = np.linalg.lstsq(A, wdot[rr, j], rcond=None)
             return np.array([1.0 / c[0], c[1] / c[0]])
-        est, sd = block_bootstrap(fit, blks, n_boot)
-        out_J[j], out_D[j], sJ[j], sD[j] = est[0], est[1], sd[0], sd[1]
-    res = [Estimate("inertia_kgm2", out_J, sJ, "kg m^2", "angular acceleration against the modelled "
-                    "lift torque", "inertia", "roll, pitch, yaw (principal, body axes)")]
-    ok = np.isfinite(sD) & (np.abs(sD) < MAX_REL_SIGMA_DAMPING * np.abs(out_D))
-    if ok.all():
-        res.append(Estimate("rot_damping_nms", out_D, sD, "N m s", "angular acceleration against the modelled "
-                            "lift torque: the rate term", "damping", "total (counter-force + extra), per axis"))
+
+        def fit_fixed(rr, j=j):
+            A = np.column_stack([tau_model[rr, j], np.ones(len(rr))])
+            c, *_ = np.linalg.lstsq(A, wdot[rr, j], rcond=None)
+            return np.array([1.0 / c[0]])
+
+        est, sd = block_bootstrap(fit_free, blks, n_boot)
+        if np.isfinite(sd[1]) and abs(sd[1]) < MAX_REL_SIGMA_DAMPING * abs(est[1] + D_cf[j]) and est[0] > 0:
+            J[j], sJ[j], Dx[j], sDx[j] = est[0], sd[0], est[1], sd[1]
+        else:
+            e2, s2 = block_bootstrap(fit_fixed, blks, n_boot)
+            J[j], sJ[j] = e2[0], s2[0]
+    sJ = np.hypot(sJ, INERTIA_SYS * np.abs(J))
+    res = []
+    okJ = np.isfinite(J) & (J > 0) & (sJ < 0.3 * np.abs(J))
+    if okJ.all():
+        res.append(Estimate("inertia_kgm2", J, sJ, "kg m^2", "angular acceleration against the modelled lift "
+                            "and counter-force torque", "inertia", "roll, pitch, yaw (principal, body axes)"))
     else:
-        names = "/".join(a for a, o in zip(("roll", "pitch", "yaw"), ok) if not o)
-        rel = ", ".join(f"{a} {d:.2e}+-{s:.1e}" for a, d, s in zip(("roll", "pitch", "yaw"), out_D, sD))
-        if ok.any():
-            res.append(Estimate("rot_damping_nms", np.where(ok, out_D, np.nan), np.where(ok, sD, np.nan), "N m s",
-                                "angular acceleration against the modelled lift torque: the rate term",
-                                "damping", f"only the axes with a spread under 30 %: {rel}"))
-        res.append(NotIdentified("rot_damping_nms" + ("" if not ok.any() else f"[{names}]"), "damping",
-                                 f"the damping torque is too small against the inertial torque at the "
-                                 f"excited frequencies ({rel} N m s): spread over 30 %"))
+        res.append(NotIdentified("inertia_kgm2", "inertia", f"bootstrap spread over 30 %: {J} +- {sJ}"))
+    ok = np.isfinite(Dx)
+    D = D_cf + np.where(ok, Dx, 0.0)
+    sD = np.hypot(np.where(ok, sDx, np.nan), SCALE_SYS * np.abs(D))
+    axes = ("roll", "pitch", "yaw")
+    if ok.any():
+        res.append(Estimate("rot_damping_nms", np.where(ok, D, np.nan), np.where(ok, sD, np.nan), "N m s",
+                            "the modelled counter-force's rate damping plus a fitted extra term", "damping",
+                            "total per axis; extra " + ", ".join(f"{a} {x:+.2e}" for a, x, o in zip(axes, Dx, ok) if o)))
+    if not ok.all():
+        res.append(NotIdentified("rot_damping_nms[" + "/".join(a for a, o in zip(axes, ok) if not o) + "]", "damping",
+                                 "the attitude loop's rate feedback makes its torque collinear with the rate: an "
+                                 "extra damping beyond the counter-force's b h^2 is not separable (spread over 30 %); "
+                                 "the counter-force's share follows from b: " +
+                                 ", ".join(f"{a} {d:.2e}" for a, d, o in zip(axes, D_cf, ok) if not o) + " N m s"))
     return res

@@ -29,6 +29,12 @@ def tof_ground_offset(fd, geo: Geometry):
     if sel.size < 5:
         return NotIdentified("tof_offset_ground_m", "tof", f"{sel.size} valid ToF readings on the ground before take-off (need 5)")
     d = inp["tof_distance_m"][sel]
+    lo = float(geo.plant.get("tof_min_m", 0.0))
+    noise = float(geo.plant.get("tof_noise_m", 0.001))
+    if d.mean() - 3 * max(noise, d.std()) < lo:
+        return NotIdentified("tof_offset_ground_m", "tof", f"ground readings ({d.mean() * 1e3:.1f} mm mean) within "
+                             f"3 sigma of the sensor's {lo * 1e3:.0f} mm minimum range: readings below it are "
+                             "dropped, so their mean is biased high")
     n_blk = max(2, sel.size // 15)
     means = np.array([x.mean() for x in np.array_split(d, n_blk)])
     return Estimate("tof_offset_ground_m", float(d.mean() - expected), float(means.std(ddof=1) / math.sqrt(n_blk)),

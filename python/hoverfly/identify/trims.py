@@ -57,6 +57,14 @@ def torque_trim(fd, n_boot: int = 200):
                     "calibration flown", "trims")
 
 
+def geo_lsb(fd) -> float:
+    """The gyro LSB: the smallest step between distinct gyro codes in the log."""
+    g = np.unique(np.round(fd.inputs["gyro_rads"][:, 0], 9))
+    d = np.diff(g)
+    d = d[d > 1e-9]
+    return float(d.min()) if d.size else 0.0
+
+
 def rest_gyro_bias(fd):
     gyro = fd.inputs["gyro_rads"]
     first = np.flatnonzero(fd.mode != MODE_DISARMED)
@@ -69,8 +77,17 @@ def rest_gyro_bias(fd):
     blks = blocks(rows, 1.0 / fd.dt, 0.1)
     means = np.array([gyro[b].mean(axis=0) for b in blks])
     sd = means.std(axis=0, ddof=1) / math.sqrt(len(blks)) if len(blks) > 2 else np.full(3, np.nan)
+    # systematic terms: the quantiser is not dithered by the small noise at rest (the mean of the
+    # codes is biased by up to LSB/pi exp(-2 pi^2 sigma^2/LSB^2)), and the bias walks
+    # (gyro_bias_walk sqrt(T)) between power-on and the estimate
+    lsb = float(fd.params.get("recorder.gyro_lsb_rads", 0.0)) or float(geo_lsb(fd))
+    sig_n = np.maximum(g.std(axis=0), 1e-12)
+    q_bias = lsb / math.pi * np.exp(-2 * math.pi ** 2 * (sig_n / lsb) ** 2) if lsb > 0 else 0.0
+    walk = float(fd.walk_rads) * math.sqrt(max(rows.size * fd.dt, fd.dt)) if hasattr(fd, "walk_rads") else 0.0
+    sd = np.sqrt(sd ** 2 + q_bias ** 2 + walk ** 2)
     return Estimate("gyro_bias_rest_rads", g.mean(axis=0), sd, "rad/s", "mean gyro on the ground, drive off",
-                    "trims", f"{rows.size * fd.dt:.2f} s before take-off")
+                    "trims", f"{rows.size * fd.dt:.2f} s before take-off; sigma includes the quantiser's bias "
+                             f"({lsb:.2e} rad/s LSB) and the bias walk")
 
 
 def _propagate(q0: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:

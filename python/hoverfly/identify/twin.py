@@ -127,7 +127,9 @@ def truth(hidden: dict, robot=None) -> dict:
         "drag_n_s_per_m": b,
         "rot_damping_nms": D.tolist(),
         "inertia_kgm2": list(p["inertia_kgm2"]),
-        "flow_latency_s": float(p["flow_latency_s"]),
+        # relative to the report stamp (what flow.latency_s must be): the sensor's latency plus the
+        # mean wait for the tick that reads the report (half a tick)
+        "flow_latency_s": float(p["flow_latency_s"]) + 0.5 / float(p["tick_hz"]),
         "flow_rad_per_count": float(p["flow_rad_per_count"]),
         "flow_axes": [float(p["flow_sign_x"]), float(p["flow_sign_y"]), float(p["flow_swap_xy"])],
         "tof_offset_m": float(p["tof_offset_m"]),
