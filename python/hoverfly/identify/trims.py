@@ -154,5 +154,10 @@ def flight_gyro_bias(fd, n_boot: int = 100):
         return c[0]
 
     _, sd = block_bootstrap(slope, blks, n_boot)
+    # systematic floor: a gyro scale error (~1 %, sensors.imu.gyro_scale_err) turns the flight's
+    # rotation into an attitude error of 1 % of its excursion, which the slope may take over T
+    excursion = np.ptp(np.cumsum(gyro[run] * fd.dt, axis=0), axis=0)
+    sd = np.hypot(sd, 0.01 * excursion / max(t[-1], fd.dt))
     return Estimate("gyro_bias_flight_rads", b, sd, "rad/s", "drift of the integrated gyro from the "
-                    "motion-capture attitude", "trims", f"{t[-1]:.1f} s of flight")
+                    "motion-capture attitude", "trims", f"{t[-1]:.1f} s of flight; sigma includes a 1 % gyro "
+                    "scale tolerance over the flight's rotation")

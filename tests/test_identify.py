@@ -1,0 +1,131 @@
+"""hoverfly identify / sim2real: recovery of hidden plant parameters on a perturbed twin from its
+recorder dump and motion-capture file alone, the fitted description, and bad or short logs."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hoverfly.identify import identify, twin
+from hoverfly.robot import load_robot
+
+HOVERFLY = [sys.executable, "-m", "hoverfly"]
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ident")
+    h = twin.perturbation(3)
+    log, mo = d / "rec.bin", d / "mocap.csv"
+    twin.fly(h, log, mo, duration_s=12.0, seed=3)
+    return h, log, mo, d
+
+
+@pytest.fixture(scope="module")
+def result(flown):
+    h, log, mo, _ = flown
+    return identify(log, mo, n_boot=40)
+
+
+# The claim under test is the stated uncertainty: every recovered value of the groups the twin
+# perturbs must lie within 3 of its own 1-sigma (bootstrap spread + stated systematic floors) of
+# the hidden truth; 3 sigma leaves ~0.3 % per value to chance for a Gaussian error. Beside it an
+# absolute bound that makes the fit useful: lift scales to 1.5 % (the hidden mismatch is up to 8 %),
+# the DEA lag to 0.5 ms (hidden 1.5-6 ms), b to 10 % (hidden x0.5-1.5), flow scale to 1 % (hidden
+# +-5 %), ToF offset to 0.5 mm (hidden +-5 mm), the yaw inertia to 8 % (hidden x0.8-1.2).
+@pytest.mark.parametrize("name,abs_bound", [
+    ("lift_scale", 0.015), ("actuator_delay_s", 0.5e-3), ("drag_n_s_per_m", None), ("flow_rad_per_count", None),
+    ("flow_axes", 0.0), ("tof_offset_m", 0.5e-3), ("attitude_trim_rad", 0.005), ("gyro_bias_flight_rads", 2e-3),
+])
+def test_recovers_hidden_parameters_within_stated_uncertainty(flown, result, name, abs_bound):
+    tru = twin.truth(flown[0])
+    assert name in result.estimates, f"{name} not identified: {[n.reason for n in result.not_identified if n.name == name]}"
+    rows = [r for r in twin.compare(result, tru) if r[0] == name]
+    assert rows
+    for _n, i, tv, v, s, ok in rows:
+        assert ok, f"{name}[{i}]: true {tv:.6g}, recovered {v:.6g} +- {s:.3g} (outside 3 sigma)"
+        if abs_bound is not None:
+            assert abs(v - tv) <= abs_bound, f"{name}[{i}]: error {v - tv:.3g} over {abs_bound}"
+    if name == "drag_n_s_per_m":
+        assert abs(rows[0][3] / rows[0][2] - 1) < 0.10
+    if name == "flow_rad_per_count":
+        assert abs(rows[0][3] / rows[0][2] - 1) < 0.01
+
+
+def test_yaw_inertia_and_damping(flown, result):
+    # yaw: the slow yaw loop excites the rate term; bound 8 % (the hidden inertia moves +-20 %)
+    tru = twin.truth(flown[0])
+    J = result.estimates["inertia_kgm2"]
+    assert abs(J.value[2] / tru["inertia_kgm2"][2] - 1) < 0.08
+    assert abs(J.value[2] - tru["inertia_kgm2"][2]) <= 3 * J.sigma[2]
+
+
+def test_fitted_description_is_a_normal_one(flown, result, tmp_path):
+    from hoverfly.identify.writer import write_fitted
+
+    out = tmp_path / "fitted.toml"
+    keys = write_fitted(result, out)
+    rb = load_robot(out, "with_mcu")
+    src = rb.sources()
+    assert src["modules.lift_mismatch_frac"].startswith("measurement: identified from rec.bin")
+    # the fitted truth is what was identified: the plant's tables carry the fitted scales
+    p = rb.plant_params()
+    k = np.asarray(p["lift_table_n"]).reshape(4, -1)[:, -1] / rb.nominal_lift_table()[1][-1]
+    assert np.allclose(k, result.estimates["lift_scale"].value, atol=1e-12)
+    assert abs(p["drag_n_s_per_m"] - result.estimates["drag_n_s_per_m"].value) < 1e-12
+    assert "calibration.flow_sign_x" in keys
+
+
+def test_without_mocap_says_what_it_cannot_identify(flown):
+    _h, log, _mo, _d = flown
+    res = identify(log, None, n_boot=20)
+    reasons = {n.name: n.reason for n in res.not_identified}
+    assert "no motion capture" in reasons["tof_offset_m"]
+    assert "lift_scale" in res.estimates and "flow_rad_per_count" in res.estimates
+
+
+def _run(*args):
+    return subprocess.run(HOVERFLY + list(args), capture_output=True, text=True, timeout=300)
+
+
+def test_cli_identify_writes_fitted_toml(flown, tmp_path):
+    _h, log, mo, _d = flown
+    out = tmp_path / "f.toml"
+    r = _run("identify", str(log), str(mo), "--out", str(out), "--boot", "10")
+    assert r.returncode == 0, r.stderr
+    assert "not identified:" in r.stdout and out.exists()
+
+
+@pytest.mark.parametrize("case", ["missing", "garbage", "short"])
+def test_bad_or_short_logs_one_line_and_nonzero(case, tmp_path):
+    out = tmp_path / "f.toml"
+    if case == "missing":
+        log = tmp_path / "nope.bin"
+    elif case == "garbage":
+        log = tmp_path / "g.bin"
+        log.write_bytes(b"not a dump at all" * 10)
+    else:  # a 2 s log: take-off only, under the 3 s of flight needed
+        log = tmp_path / "short.bin"
+        twin.fly(twin.perturbation(0), log, tmp_path / "m.csv", duration_s=2.0)
+    r = _run("identify", str(log), "--out", str(out))
+    assert r.returncode != 0
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln]
+    assert len(lines) == 1 and str(log.name) in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_sim2real_fitted_beats_nominal(flown, result, tmp_path):
+    # the hidden twin has mirrored flow axes in some seeds and mismatched lifts: the fitted twin's
+    # closed-loop replay of the log's commands must follow the flight more closely than the
+    # description it started from (bound: at least 2x lower position RMS)
+    from hoverfly import sim2real
+    from hoverfly.identify.writer import write_fitted
+
+    _h, log, mo, _d = flown
+    out = tmp_path / "fitted.toml"
+    write_fitted(result, out)
+    fit = sim2real.run(log, mo, out)
+    nom = sim2real.run(log, mo, "hsiao2026")
+    assert fit["closed_loop"]["position_error_cm_rms"] * 2 < nom["closed_loop"]["position_error_cm_rms"]
+    assert set(fit["open_loop"]) == {"0.1s", "1s", "5s"}
