@@ -54,7 +54,8 @@ def actuator_delay(fd, geo: Geometry, n_boot: int = 100):
     if tau <= TAU_GRID_S[0] + 1e-9 or tau >= TAU_GRID_S[-1] - 1e-9:
         return NotIdentified("actuator_delay_s", "delays", f"the best lag lies on the edge of the searched "
                              f"0-{TAU_GRID_S[-1] * 1e3:.0f} ms range (model mismatch)")
-    return Estimate("actuator_delay_s", tau, float(sd[0]), "s",
+    # floor: the IMU low-pass taken as a pure delay biases tau by 0.1-0.2 ms on the perturbed twin
+    return Estimate("actuator_delay_s", tau, float(np.hypot(sd[0], 0.2e-3)), "s",
                     "lag of the body-z accelerometer behind the replayed collective lift", "delays",
                     f"collective gain {est[1]:.4f} (lift scale x accelerometer z scale); excitation "
                     f"{excitation:.2f} m/s^2 rms; {len(blks)} blocks")

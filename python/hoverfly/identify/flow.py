@@ -121,8 +121,11 @@ def flow_calibration(fd, geo: Geometry, n_boot: int = 100):
     else:
         res.append(NotIdentified("flow_axes", "flow", f"the count mapping's entries are within {margin:.1f} sigma of 0"))
     if LAT_GRID_S[0] < lat < LAT_GRID_S[-1]:
-        res.append(Estimate("flow_latency_s", float(lat), float(sd[0]), "s", "frame window shift that best "
-                            "matches the counts", "delays", "end of the frame to its report"))
+        # floor of one tick: the report stamp is quantised to the tick and the frames' phase against
+        # the ticks is not modelled; on the perturbed twin the error reached 2-3 ms (docs/identify.md)
+        res.append(Estimate("flow_latency_s", float(lat), float(np.hypot(sd[0], fd.dt)), "s", "frame window shift "
+                            "that best matches the counts", "delays", "end of the frame to its report stamp; "
+                            "sigma floored at one tick"))
     else:
         res.append(NotIdentified("flow_latency_s", "delays", "best latency on the edge of the 0-15 ms search"))
     return res

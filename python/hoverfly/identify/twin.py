@@ -137,7 +137,6 @@ def truth(hidden: dict, robot=None) -> dict:
         "attitude_trim_rad": trim,
         "gyro_bias_rest_rads": list(p["gyro_bias_rads"]),
         "gyro_bias_flight_rads": (np.asarray(p["gyro_bias_rads"]) + frac * np.asarray(p["gyro_bias_flap_rads"])).tolist(),
-        "mocap_clock_offset_s": -float(p["mocap_latency_s"]),
     }
 
 
