@@ -54,7 +54,7 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
 
     rb = load_robot(robot, config) if not hasattr(robot, "plant_params") else robot
     geo = Geometry(rb)
-    fd = data.load(log_path, mocap_path)
+    fd = data.load(log_path, mocap_path, imu_lpf_hz=geo.imu_lpf_hz)
     fd.walk_rads = float(geo.plant.get("gyro_bias_walk", 0.0))
     est: Dict[str, Estimate] = {}
     nid: List[NotIdentified] = []
@@ -87,10 +87,10 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
         nid.append(NotIdentified("mocap_latency_s", "delays", "no motion capture"))
     else:
         est["mocap_clock_offset_s"] = Estimate(
-            "mocap_clock_offset_s", fd.mocap.offset_s, float("nan"), "s",
+            "mocap_clock_offset_s", fd.mocap.offset_s, fd.dt, "s",
             "cross-correlation of |gyro| and |mocap rate| (analysis.sync)", "delays",
             "t_log = t_mocap + offset: clock offset plus the capture-to-file latency (the two cannot be told "
-            f"apart); no uncertainty computed: on the perturbed twin it was off by up to 10 ms; peak correlation {fd.mocap.sync_score:.3f}; marker-to-body rotation {fd.mocap.marker_rot_deg:.2f} deg applied")
+            f"apart); refined on the attitude; sigma one tick (the cost has tick-spaced local minima); peak correlation {fd.mocap.sync_score:.3f}; marker-to-body rotation {fd.mocap.marker_rot_deg:.2f} deg applied")
     for name, why in (
         ("mass_kg", "only lift / mass is observable: the lift scales are relative to the description's mass"),
         ("acc_bias_ms2, imu_rot_rpy_rad (apart)", "a tilted IMU and an accelerometer bias give the same mean "

@@ -70,7 +70,7 @@ class FlightData:
         return np.concatenate(idx) if idx else np.zeros(0, dtype=int)
 
 
-def load(log_path, mocap_path=None, *, need_flying_s: float = MIN_FLYING_S) -> FlightData:
+def load(log_path, mocap_path=None, *, need_flying_s: float = MIN_FLYING_S, imu_lpf_hz: float = 120.0) -> FlightData:
     """Decode and replay a dump, read and synchronise the mocap file. IdentifyError (one line) on
     anything that cannot be used."""
     from .. import replay as rp
@@ -97,6 +97,7 @@ def load(log_path, mocap_path=None, *, need_flying_s: float = MIN_FLYING_S) -> F
     mode = np.asarray(out["mode"]).astype(int)
     fd = FlightData(str(p), dt, t, inputs, dict(d.params), out, mode, mode == MODE_FLYING, None,
                     d.stop is None, d.stop)
+    fd.imu_lpf_hz = imu_lpf_hz
     fly_s = fd.flying.sum() * dt
     if fly_s < need_flying_s:
         raise IdentifyError(f"{p}: {fly_s:.2f} s of FLYING in {fd.n * dt:.2f} s of log: at least "
@@ -140,6 +141,36 @@ def _mocap_on_ticks(fd: FlightData, mocap_path) -> MocapOnTicks:
             rot_deg = float(np.degrees(2 * math.acos(min(1.0, abs(q_mb[0])))))
         except ValueError:
             pass
+    # refine the clock offset on the attitude itself (rates differentiated from a noisy mocap
+    # quaternion are mostly noise): the flight software's q_thrust against the mocap attitude,
+    # the relative rotation high-passed (minus its 0.5 s moving mean: trim, drift), lags within
+    # +-15 ms of the first search. q_thrust(t) shows the body at t - (d_imu + tick/2): the gyro's
+    # low-pass group delay and half a tick of the filter's integration (measured on the twin: 2.9 ms).
+    if fd.flying.sum() > 500:
+        from .stats import butterworth2_delay_s, parabola_min
+
+        rows_a = np.flatnonzero(fd.flying)
+        qf = fd.out["q_thrust"][rows_a]
+        tt = fd.t_s[rows_a]
+        d_att = butterworth2_delay_s(float(fd.imu_lpf_hz)) + 0.5 * fd.dt
+        qm_mb = Q.mul(mo.quat, np.broadcast_to(q_mb, mo.quat.shape))
+        okm = np.all(np.isfinite(qm_mb), axis=1)
+        lags = np.arange(-0.015, 0.01501, 0.0002)
+        k = max(2, int(round(0.5 / fd.dt)))
+        cost = []
+        for L in lags:
+            qm = Q.slerp_rows(mo.time_s[okm], qm_mb[okm], tt - d_att - (s.offset_s + L))
+            okq = np.all(np.isfinite(qm), axis=1) & np.all(np.isfinite(qf), axis=1)
+            e = Q.mul(Q.conj(np.where(okq[:, None], qm, [1.0, 0, 0, 0])), np.where(okq[:, None], qf, [1.0, 0, 0, 0]))
+            e = 2.0 * np.where(e[:, :1] < 0, -e, e)[:, 1:]
+            c = np.cumsum(np.vstack([np.zeros((1, 3)), e]), axis=0)
+            hp = e[k // 2:k // 2 + len(e) - k + 1] - (c[k:] - c[:-k]) / k
+            cost.append(float((hp ** 2).sum()))
+        best = parabola_min(lags, np.array(cost))
+        if abs(best) < 0.0149:
+            s = sync.SyncResult(s.offset_s + best, "attitude", s.score,
+                                f"refined by {best * 1e3:+.2f} ms on the attitude")
+    tm = mo.time_s + s.offset_s
     # q_wb = q_wm q_mb
     q = Q.mul(mo.quat, np.broadcast_to(q_mb, mo.quat.shape))
     qt = Q.slerp_rows(tm[ok], q[ok], fd.t_s)
