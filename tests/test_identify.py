@@ -82,7 +82,11 @@ def test_without_mocap_says_what_it_cannot_identify(flown):
     res = identify(log, None, n_boot=20)
     reasons = {n.name: n.reason for n in res.not_identified}
     assert "no motion capture" in reasons["tof_offset_m"]
-    assert "lift_scale" in res.estimates and "flow_rad_per_count" in res.estimates
+    assert "motion capture" in reasons["flow_rad_per_count"]
+    assert "lift_scale" in res.estimates and "flow_axes" in res.estimates
+    # the lift balance needs no mocap: the same bound as with it (1.5 %, hidden up to 8 %)
+    k = np.asarray(res.estimates["lift_scale"].value)
+    assert np.all(np.abs(k - np.asarray(twin.truth(flown[0])["lift_scale"])) < 0.015)
 
 
 def _run(*args):
@@ -129,3 +133,26 @@ def test_sim2real_fitted_beats_nominal(flown, result, tmp_path):
     nom = sim2real.run(log, mo, "hsiao2026")
     assert fit["closed_loop"]["position_error_cm_rms"] * 2 < nom["closed_loop"]["position_error_cm_rms"]
     assert set(fit["open_loop"]) == {"0.1s", "1s", "5s"}
+
+
+def _tinysense_dir():
+    import os
+
+    for base in (os.environ.get("HOVERFLY_DATA"), str(Path(__file__).resolve().parents[1] / ".." / "shared" / "data")):
+        if base and (Path(base) / "tinysense" / "exp2").is_dir():
+            return Path(base) / "tinysense" / "exp2"
+    return None
+
+
+@pytest.mark.skipif(_tinysense_dir() is None, reason="TinySense data not present")
+def test_tinysense_real_flight():
+    # what a Crazyflie log with mocap excites: the VL53L1x reads the mocap distance with scale 1
+    # to 1.5 % (a ranging sensor's scale; measured 1.003 +- 0.004) and a delay of 10-40 ms (its 25 ms
+    # ranging window plus the log's age; measured 22 +- 4 ms); the flow's sign is +1 (docs/real-data.md)
+    from hoverfly.identify import real
+
+    r = real.tinysense(_tinysense_dir(), n_boot=40)
+    e = r["estimates"]
+    assert abs(e["tof_scale"].value - 1.0) < 0.015
+    assert 0.010 < e["tof_delay_s"].value < 0.040
+    assert e["flow_sign_x"].value == 1.0

@@ -96,7 +96,8 @@ def run(log_path, mocap_path, robot, config="with_mcu", seed=0, max_starts=8):
     n = min(len(f.pos_m), fd.n)
     m = mo.valid[:n] & fd.flying[:n]
     e = np.linalg.norm(f.pos_m[:n] - mo.pos_m[:n], axis=1)[m]
-    s_tof = np.flatnonzero((fd.inputs["tof_new"][:n] > 0.5) & (f.sensors["tof_new"][:n] > 0.5) & m)
+    s_tof = np.flatnonzero((fd.inputs["tof_new"][:n] > 0.5) & (f.sensors["tof_new"][:n] > 0.5) & m
+                           & (fd.inputs["tof_distance_m"][:n] > 0) & (f.sensors["tof_distance_m"][:n] > 0))
     from .identify.stats import lowpass
 
     g_err = lowpass(f.sensors["gyro_rads"][:n] - w_gyro[:n], 20.0, fs)[m]

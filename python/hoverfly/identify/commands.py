@@ -5,10 +5,44 @@ import json
 import sys
 
 
+def _cmd_tinysense(a) -> int:
+    from ..analysis._io import DataError
+    from . import real
+    from .report import _fmt
+
+    if a.out or a.mocap:
+        print(f"hoverfly identify: {a.log}: a TinySense flight directory carries its own mocap file and no robot "
+              "description to fit (--out and MOCAP do not apply)", file=sys.stderr)
+        return 2
+    try:
+        r = real.tinysense(a.log, n_boot=a.boot)
+    except (DataError, ValueError) as e:
+        print(f"hoverfly identify: {e}", file=sys.stderr)
+        return 2
+    if a.json:
+        json.dump({"flight": r["flight"], "marker_to_body_yaw_deg": r["marker_to_body_yaw_deg"],
+                   "estimates": {k: e.as_dict() for k, e in r["estimates"].items()},
+                   "not_identified": [n.as_dict() for n in r["not_identified"]]}, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(f"identified from the TinySense flight {r['flight']} (marker-to-body yaw {r['marker_to_body_yaw_deg']:.2f} deg)")
+    for e in r["estimates"].values():
+        print(f"  {e.name} = {_fmt(e.value, e.sigma)} {e.unit}    ({e.method}{'; ' + e.detail if e.detail else ''})")
+    print("not identified:")
+    for n in r["not_identified"]:
+        print(f"  {n.name}: {n.reason}")
+    return 0
+
+
 def _cmd_identify(a) -> int:
+    from pathlib import Path
+
     from . import identify
     from .stats import IdentifyError
     from .writer import write_fitted
+
+    if Path(a.log).is_dir():
+        return _cmd_tinysense(a)
 
     try:
         res = identify(a.log, a.mocap, robot=a.robot, config=a.config, n_boot=a.boot)
@@ -41,7 +75,8 @@ def _cmd_sim2real(a) -> int:
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("identify", help="fit the twin to a flight-recorder dump (and motion capture)")
-    p.add_argument("log", help="flight-recorder dump (hoverfly fly --record, the board's hf_recorder_dump)")
+    p.add_argument("log", help="flight-recorder dump (hoverfly fly --record, the board's hf_recorder_dump), "
+                               "or a TinySense flight directory (cf_*.csv + mocap_*.csv)")
     p.add_argument("mocap", nargs="?", help="motion-capture CSV (time, position, quaternion by name)")
     p.add_argument("--robot", default="hsiao2026", help="the robot description the fit starts from")
     p.add_argument("--config", default="with_mcu", help="mass configuration (default with_mcu)")

@@ -85,7 +85,10 @@ def translational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, n_boot: int =
 
     blks = blocks(rows, fs, 1.0)
     est, sd = block_bootstrap(fit, blks, n_boot)
-    sig = float(np.hypot(sd[0], SCALE_SYS * est[0]))
+    # without motion capture the velocity is the flow's, scaled by the flow calibration: its
+    # tolerance (5 %, what the description sweeps) enters b directly
+    vel_sys = 0.0 if fd.mocap is not None else 0.05
+    sig = float(np.sqrt(sd[0] ** 2 + (SCALE_SYS * est[0]) ** 2 + (vel_sys * est[0]) ** 2))
     return Estimate("drag_n_s_per_m", float(est[0]), sig, "N s/m",
                     "body x/y accelerometer against the counter-force model", "damping",
                     f"velocity from {vsrc}; {speed * 100:.1f} cm/s rms horizontal; intercepts "
@@ -131,7 +134,9 @@ def rotational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, b: float, n_boot
             return np.array([1.0 / c[0]])
 
         est, sd = block_bootstrap(fit_free, blks, n_boot)
-        if np.isfinite(sd[1]) and abs(sd[1]) < MAX_REL_SIGMA_DAMPING * abs(est[1] + D_cf[j]) and est[0] > 0:
+        # roll/pitch: never (on 8 perturbed twins the fitted total came out 30-40 % low, 2-2.4 sigma:
+        # the rate feedback of the attitude loop biases the rate term); yaw where the spread allows
+        if j == 2 and np.isfinite(sd[1]) and abs(sd[1]) < MAX_REL_SIGMA_DAMPING * abs(est[1] + D_cf[j]) and est[0] > 0:
             J[j], sJ[j], Dx[j], sDx[j] = est[0], sd[0], est[1], sd[1]
         else:
             e2, s2 = block_bootstrap(fit_fixed, blks, n_boot)

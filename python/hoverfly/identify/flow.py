@@ -111,9 +111,17 @@ def flow_calibration(fd, geo: Geometry, n_boot: int = 100):
     scale = 1.0 / g
     margin = float(np.min(np.abs(dom) / np.maximum(sdom, 1e-12)))
     res = []
-    res.append(Estimate("flow_rad_per_count", scale, scale * sg / g, "rad", "raw counts against the flow "
-                        "over each frame's window", "flow", f"reference from {src}; {len(rep)} reports; cross "
-                        f"terms {off[0] / g:+.3f}, {off[1] / g:+.3f} of the direct ones"))
+    if mocap:
+        res.append(Estimate("flow_rad_per_count", scale, scale * sg / g, "rad", "raw counts against the flow "
+                            "over each frame's window", "flow", f"reference from {src}; {len(rep)} reports; cross "
+                            f"terms {off[0] / g:+.3f}, {off[1] / g:+.3f} of the direct ones"))
+    else:
+        # the nuisance term is made from the same counts (the flight software's velocity is the
+        # derotated flow), so it takes part of the rotational signal: on the perturbed twin the
+        # scale came out 6-7 % low. The mapping's signs survive it; the scale needs motion capture.
+        res.append(NotIdentified("flow_rad_per_count", "flow", "without motion capture the only independent "
+                                 f"reference is the rotation, and the velocity nuisance term (from the same counts) "
+                                 f"biases it (gyro-only fit {scale:.4g} rad): fly with motion capture"))
     if margin > 5:
         res.append(Estimate("flow_axes", [sx, sy, float(swap)], [0.0, 0.0, 0.0], "",
                             "signs and swap of the dominant entries of the count mapping", "flow",

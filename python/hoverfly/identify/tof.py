@@ -37,7 +37,10 @@ def tof_ground_offset(fd, geo: Geometry):
                              "dropped, so their mean is biased high")
     n_blk = max(2, sel.size // 15)
     means = np.array([x.mean() for x in np.array_split(d, n_blk)])
-    return Estimate("tof_offset_ground_m", float(d.mean() - expected), float(means.std(ddof=1) / math.sqrt(n_blk)),
+    # floor: the 1 mm register of the readings and the short-range histogram peak (on the perturbed
+    # twin the ground value was off by up to 0.7 mm while the readings' spread said 0.07 mm)
+    lsb = 0.001
+    return Estimate("tof_offset_ground_m", float(d.mean() - expected), float(np.hypot(means.std(ddof=1) / math.sqrt(n_blk), lsb)),
                     "m", "ground readings before take-off minus the geometric distance", "tof",
                     f"{sel.size} readings; expected {expected * 1e3:.2f} mm (CoM height at rest + lever arm)")
 
