@@ -78,21 +78,11 @@ def run(log_path, mocap_path, robot, config="with_mcu", seed=0, max_starts=8):
                                            "position_error_cm_max": 100 * float(np.max(errs)),
                                            "attitude_error_deg_median": float(np.median(aerr))}
     # closed loop with the log's commands and parameters
-    layout = [(n, c) for n, _t, c in __import__("hoverfly").firmware.fields("command")]
-    C = np.column_stack([np.asarray(fd.inputs.get("_", [])) for _ in []] or [np.asarray(rep.dump.commands[n]).reshape(fd.n, -1)
-                                                                        for n, c in layout])
     params = {k: v for k, v in fd.params.items() if k != "stack" and not isinstance(v, str)}
-    from . import sim as S
-
-    orig = S.command_matrix
-    S.command_matrix = lambda commands, n, hz, hb=True: C[:n]
-    try:
-        st = fd.params.get("stack", 1.0)
-        stack = st if isinstance(st, str) else ("hoverfly" if float(st) >= 0.5 else "paper")
-        f = sim.run("onboard", None, fd.n * fd.dt, stack=stack, flight_params=params,
-                    record=["alt.z_m"])
-    finally:
-        S.command_matrix = orig
+    st = fd.params.get("stack", 1.0)
+    stack = st if isinstance(st, str) else ("hoverfly" if float(st) >= 0.5 else "paper")
+    f = sim.run("onboard", data.commands_callable(fd), fd.n * fd.dt, stack=stack, flight_params=params,
+                record=["alt.z_m"])
     n = min(len(f.pos_m), fd.n)
     m = mo.valid[:n] & fd.flying[:n]
     e = np.linalg.norm(f.pos_m[:n] - mo.pos_m[:n], axis=1)[m]

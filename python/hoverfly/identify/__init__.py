@@ -46,7 +46,7 @@ class Identification:
 
 
 def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "with_mcu",
-             n_boot: int = 100) -> Identification:
+             n_boot: int = 100, twin_vibration: bool = True) -> Identification:
     """Everything the log (and mocap) can excite, each with a 1-sigma uncertainty."""
     from ..robot import load_robot
     from . import damping, data, delays, flow, lift, tof, trims, vibration
@@ -82,7 +82,17 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
     put(flow.flow_calibration(fd, geo, n_boot))
     put(tof.tof_ground_offset(fd, geo))
     put(tof.tof_flight(fd, geo, n_boot))
-    put(vibration.spectrum(fd))
+    lines = vibration.spectrum(fd)
+    put(lines)
+    if twin_vibration:
+        ov = {}
+        if isinstance(k_e, Estimate):
+            ov["lift_table_n"] = np.outer(np.asarray(k_e.value, float), geo.table_n).reshape(-1).tolist()
+        if isinstance(tau_e, Estimate):
+            ov["dea_tau_s"] = float(tau_e.value)
+        if "inertia_kgm2" in est:   # the ripple's angular part reaches the IMU as alpha x r_imu
+            ov["inertia_kgm2"] = [float(x) for x in est["inertia_kgm2"].value]
+        put(vibration.twin_gain(fd, rb, lines, ov))
     if fd.mocap is None:
         nid.append(NotIdentified("mocap_latency_s", "delays", "no motion capture"))
     else:
@@ -97,8 +107,8 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
                                                   "specific force: identified together as the attitude trim"),
         ("gyro_scale_err, acc_scale_err", "no independent rate or acceleration reference of 1 % accuracy"),
         ("imu yaw mounting", "no calibration or log signal undoes or shows a yaw of the IMU board"),
-        ("ripple_lift_frac, ripple_drag_frac", "only their product with vibration_gain reaches the IMU; the "
-                                               "spectrum is reported instead"),
+        ("ripple_lift_frac (apart from vibration_gain)", "only the product reaches the IMU: the 2f line gives "
+                                                         "vibration_gain with the description's ripple_lift_frac kept"),
         ("ge_max_gain, tether", "the flight stays above 2 cm lift-centre height and near the anchor: neither "
                                 "is excited"),
     ):

@@ -49,6 +49,7 @@ class FlightData:
     mocap: Optional[MocapOnTicks]
     complete: bool
     stop: Optional[str]
+    commands: Optional[dict] = None   # decoded command columns (Flight.run's), the replayed rows
 
     @property
     def n(self) -> int:
@@ -96,7 +97,7 @@ def load(log_path, mocap_path=None, *, need_flying_s: float = MIN_FLYING_S, imu_
     out = {key: np.asarray(v) for key, v in r.result.items()}
     mode = np.asarray(out["mode"]).astype(int)
     fd = FlightData(str(p), dt, t, inputs, dict(d.params), out, mode, mode == MODE_FLYING, None,
-                    d.stop is None, d.stop)
+                    d.stop is None, d.stop, {key: np.asarray(v[k:]) for key, v in d.commands.items()})
     fd.imu_lpf_hz = imu_lpf_hz
     fly_s = fd.flying.sum() * dt
     if fly_s < need_flying_s:
@@ -200,3 +201,32 @@ def write_mocap_csv(path, t_s: np.ndarray, pos_m: np.ndarray, quat: np.ndarray) 
     for t, p, q in zip(t_s, pos_m, quat):
         lines.append(f"{t:.6f},{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{q[0]:.7f},{q[1]:.7f},{q[2]:.7f},{q[3]:.7f}")
     write_atomic(path, ("\n".join(lines) + "\n").encode())
+
+
+def commands_callable(fd: FlightData):
+    """The dump's command stream as a callable for Simulator.run (row i at t = (i + 1) / tick_hz):
+    the command of every row that differs from the one before it (the heartbeat is re-added)."""
+    from .. import firmware
+
+    cols = [(name, count) for name, _t, count in firmware.fields("command")]
+    from ..replay import decode  # noqa: F401  (fd.inputs came from it; the commands live beside)
+    C = fd.commands
+    rows = {}
+    prev = None
+    for i in range(fd.n):
+        cur = tuple(float(x) for name, c in cols if name != "fresh" for x in np.atleast_1d(C[name][i]))
+        if cur != prev:
+            d = {}
+            for name, c in cols:
+                if name == "fresh":
+                    continue
+                v = np.asarray(C[name][i], dtype=float)
+                d[name] = v.tolist() if c > 1 else float(v)
+            rows[i] = d
+        prev = cur
+    hz = 1.0 / fd.dt
+
+    def f(t):
+        return rows.get(int(round(t * hz)) - 1)
+
+    return f

@@ -134,7 +134,9 @@ def truth(hidden: dict, robot=None) -> dict:
         "flow_axes": [float(p["flow_sign_x"]), float(p["flow_sign_y"]), float(p["flow_swap_xy"])],
         "tof_offset_m": float(p["tof_offset_m"]),
         "tof_offset_ground_m": float(p["tof_offset_m"]),
-        "tof_delay_s": 0.0,   # the ToF's stamp is its window middle
+        "tof_delay_s": 0.0,
+        "vibration_gain": float(p["vibration_gain"]),
+        "ripple_drag_scale": 1.0,   # the ToF's stamp is its window middle
         "mocap_clock_offset_s": -float(p["mocap_latency_s"]),   # file time = arrival = capture + latency
         "attitude_trim_rad": trim,
         "gyro_bias_rest_rads": list(p["gyro_bias_rads"]),

@@ -133,6 +133,12 @@ def fitted_lines(res, log_name: str):
         tick = 1.0 / float(rb.plant_params()["tick_hz"])
         put("sensors.flow", "latency_s", max(0.0, e.value - 0.5 * tick), e,
             f"the fitted {e.value * 1e3:.2f} ms to the report stamp minus half a tick (the stamp's mean wait)")
+    if "vibration_gain" in est:
+        put("sensors.imu", "vibration_gain", est["vibration_gain"].value, est["vibration_gain"])
+    if "ripple_drag_scale" in est:
+        e = est["ripple_drag_scale"]
+        put("modules", "ripple_drag_frac", float(np.clip(rb.data["modules"]["ripple_drag_frac"] * e.value, 0.0, 3.0)), e,
+            "the description's value times the fitted scale")
     tof = est.get("tof_offset_m") or est.get("tof_offset_ground_m")
     if tof is not None:
         v = float(np.clip(tof.value, -0.05, 0.05))
