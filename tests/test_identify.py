@@ -33,10 +33,12 @@ def result(flown):
 # the hidden truth; 3 sigma leaves ~0.3 % per value to chance for a Gaussian error. Beside it an
 # absolute bound that makes the fit useful: lift scales to 1.5 % (the hidden mismatch is up to 8 %),
 # the DEA lag to 0.5 ms (hidden 1.5-6 ms), b to 10 % (hidden x0.5-1.5), flow scale to 1 % (hidden
-# +-5 %), ToF offset to 0.5 mm (hidden +-5 mm), the yaw inertia to 8 % (hidden x0.8-1.2).
+# +-5 %), ToF offset to 0.5 mm (hidden +-5 mm), the yaw inertia to 8 % (hidden x0.8-1.2), the
+# vibration gain to 0.1 (hidden 0.5-2).
 @pytest.mark.parametrize("name,abs_bound", [
     ("lift_scale", 0.015), ("actuator_delay_s", 0.5e-3), ("drag_n_s_per_m", None), ("flow_rad_per_count", None),
     ("flow_axes", 0.0), ("tof_offset_m", 0.5e-3), ("attitude_trim_rad", 0.005), ("gyro_bias_flight_rads", 2e-3),
+    ("vibration_gain", 0.1),
 ])
 def test_recovers_hidden_parameters_within_stated_uncertainty(flown, result, name, abs_bound):
     tru = twin.truth(flown[0])
@@ -117,6 +119,27 @@ def test_bad_or_short_logs_one_line_and_nonzero(case, tmp_path):
     lines = [ln for ln in r.stderr.strip().splitlines() if ln]
     assert len(lines) == 1 and str(log.name) in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_bad_mocap_one_line_and_nonzero(flown, tmp_path):
+    _h, log, _mo, _d = flown
+    bad = tmp_path / "mocap.csv"
+    bad.write_text("a,b\n1,2\n")
+    out = tmp_path / "f.toml"
+    r = _run("identify", str(log), str(bad), "--out", str(out))
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln]
+    assert r.returncode != 0 and len(lines) == 1 and "mocap.csv" in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_json_report_is_strict_json(flown):
+    import json
+
+    _h, log, mo, _d = flown
+    r = _run("identify", str(log), str(mo), "--boot", "10", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+    assert "lift_scale" in d["estimates"] and d["not_identified"]
 
 
 def test_sim2real_fitted_beats_nominal(flown, result, tmp_path):

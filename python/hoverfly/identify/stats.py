@@ -27,12 +27,16 @@ class Estimate:
     detail: str = ""
 
     def as_dict(self) -> dict:
+        def one(v):
+            v = float(v)
+            return v if np.isfinite(v) else None   # JSON has no NaN
+
         def f(x):
             if isinstance(x, np.ndarray):
-                return [float(v) for v in x.reshape(-1)]
+                return [one(v) for v in x.reshape(-1)]
             if isinstance(x, (list, tuple)):
-                return [float(v) for v in x]
-            return float(x) if x is not None else None
+                return [one(v) for v in x]
+            return one(x) if x is not None else None
         return {"name": self.name, "value": f(self.value), "sigma": f(self.sigma), "unit": self.unit,
                 "method": self.method, "group": self.group, "detail": self.detail}
 
