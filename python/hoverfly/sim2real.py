@@ -44,17 +44,13 @@ def _angle_deg(q1, q2):
 
 def run(log_path, mocap_path, robot, config="with_mcu", seed=0, max_starts=8):
     from .identify import data
-    from .replay import RECORD
     from .robot import load_robot
     from .sim import Simulator
 
     rb = load_robot(robot, config)
-    fd = data.load(log_path, mocap_path)
+    fd = data.load(log_path, mocap_path, imu_lpf_hz=float(rb.plant_params()["imu_lpf_hz"]))
     mo = fd.mocap
-    from . import replay as rp
-
-    rep = rp.replay(rp.decode(log_path), record=["att.q"])
-    out = {k: np.asarray(v) for k, v in rep.result.items()}
+    out = fd.out   # the replayed flight software's outputs, row by row
     sim = Simulator(rb, seed=seed)
     fs = 1.0 / fd.dt
     w_gyro = fd.inputs["gyro_rads"]

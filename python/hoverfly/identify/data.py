@@ -209,7 +209,6 @@ def commands_callable(fd: FlightData):
     from .. import firmware
 
     cols = [(name, count) for name, _t, count in firmware.fields("command")]
-    from ..replay import decode  # noqa: F401  (fd.inputs came from it; the commands live beside)
     C = fd.commands
     rows = {}
     prev = None

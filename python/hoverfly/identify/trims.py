@@ -80,7 +80,7 @@ def rest_gyro_bias(fd):
     # systematic terms: the quantiser is not dithered by the small noise at rest (the mean of the
     # codes is biased by up to LSB/pi exp(-2 pi^2 sigma^2/LSB^2)), and the bias walks
     # (gyro_bias_walk sqrt(T)) between power-on and the estimate
-    lsb = float(fd.params.get("recorder.gyro_lsb_rads", 0.0)) or float(geo_lsb(fd))
+    lsb = geo_lsb(fd)
     sig_n = np.maximum(g.std(axis=0), 1e-12)
     q_bias = lsb / math.pi * np.exp(-2 * math.pi ** 2 * (sig_n / lsb) ** 2) if lsb > 0 else 0.0
     walk = float(fd.walk_rads) * math.sqrt(max(rows.size * fd.dt, fd.dt)) if hasattr(fd, "walk_rads") else 0.0
