@@ -179,3 +179,17 @@ def test_tinysense_real_flight():
     assert abs(e["tof_scale"].value - 1.0) < 0.015
     assert 0.010 < e["tof_delay_s"].value < 0.040
     assert e["flow_sign_x"].value == 1.0
+
+
+def test_hover_log_without_mocap(tmp_path):
+    # `hoverfly fly hover_5cm --record` (the description's own robot: lift mismatch +4, -3, +5, -5 %)
+    # identifies the lift scales from the hover balance alone (bound 1 %: no manoeuvres, no mocap)
+    # and reports the counter-force as not excited (0.8 cm/s of horizontal speed)
+    log = tmp_path / "hover.bin"
+    r = _run("fly", "hover_5cm", "--computer", "onboard", "--record", str(log))
+    assert r.returncode == 0, r.stderr
+    res = identify(log, None, n_boot=20, twin_vibration=False)
+    k = np.asarray(res.estimates["lift_scale"].value)
+    assert np.all(np.abs(k - (1 + np.array([0.04, -0.03, 0.05, -0.05]))) < 0.01), k
+    reasons = {n.name: n.reason for n in res.not_identified}
+    assert "no excitation" in reasons["drag_n_s_per_m"]

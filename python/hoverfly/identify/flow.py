@@ -128,7 +128,10 @@ def flow_calibration(fd, geo: Geometry, n_boot: int = 100):
                             f"sign_x, sign_y, swap_xy; the smallest dominant entry is {margin:.0f} sigma from 0"))
     else:
         res.append(NotIdentified("flow_axes", "flow", f"the count mapping's entries are within {margin:.1f} sigma of 0"))
-    if LAT_GRID_S[0] < lat < LAT_GRID_S[-1]:
+    if margin <= 5:
+        res.append(NotIdentified("flow_latency_s", "delays", f"the counts hardly follow the reference (the "
+                                 f"mapping's entries within {margin:.1f} sigma of 0): no latency either"))
+    elif LAT_GRID_S[0] < lat < LAT_GRID_S[-1]:
         # floor of one tick: the report stamp is quantised to the tick and the frames' phase against
         # the ticks is not modelled; on the perturbed twin the error reached 2-3 ms (docs/identify.md)
         res.append(Estimate("flow_latency_s", float(lat), float(np.hypot(sd[0], fd.dt)), "s", "frame window shift "

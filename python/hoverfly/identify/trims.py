@@ -120,7 +120,23 @@ def flight_gyro_bias(fd, n_boot: int = 100):
         except calibrate.LogError as e:
             return NotIdentified("gyro_bias_flight_rads", "trims", str(e))
         v = np.array([gb.bias_rads[0], gb.bias_rads[1], np.nan])
-        s = np.array([gb.sigma_rads[0], gb.sigma_rads[1], np.nan])
+        # the white-residual sigma of that fit is far too small (the tilt residual is correlated):
+        # the spread of the estimates over the four quarters of the flight instead, plus the 1 %
+        # gyro-scale floor over the rotation excursion
+        fly = np.flatnonzero(fd.flying)
+        cuts = np.flatnonzero(np.diff(fly) != 1)
+        run = max(np.split(fly, cuts + 1), key=len)
+        subs = []
+        for q in np.array_split(run, 4):
+            sub = {k: (a[q] if hasattr(a, "__len__") and len(a) == fd.n else a) for k, a in log.items()}
+            try:
+                subs.append(calibrate.estimate_gyro_bias(sub, source=fd.source, min_flight_s=0.5).bias_rads[:2])
+            except calibrate.LogError:
+                pass
+        spread = np.std(np.asarray(subs), axis=0, ddof=1) / math.sqrt(len(subs)) if len(subs) >= 3 else np.full(2, np.inf)
+        T = len(run) * fd.dt
+        exc = np.ptp(np.cumsum(gyro[run] * fd.dt, axis=0), axis=0)[:2]
+        s = np.array(list(np.sqrt(np.asarray(gb.sigma_rads[:2]) ** 2 + spread ** 2 + (0.01 * exc / T) ** 2)) + [np.nan])
         return Estimate("gyro_bias_flight_rads", v, s, "rad/s", "integrated gyro drift from the accelerometer "
                         "tilt (calibrate.estimate_gyro_bias; near-hover flight)", "trims",
                         "yaw not identified: no heading reference without motion capture")
