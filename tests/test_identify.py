@@ -38,7 +38,7 @@ def result(flown):
 @pytest.mark.parametrize("name,abs_bound", [
     ("lift_scale", 0.015), ("actuator_delay_s", 0.5e-3), ("drag_n_s_per_m", None), ("flow_rad_per_count", None),
     ("flow_axes", 0.0), ("tof_offset_m", 0.5e-3), ("attitude_trim_rad", 0.005), ("gyro_bias_flight_rads", 2e-3),
-    ("vibration_gain", 0.1),
+    ("vibration_gain", 0.1), ("torque_trim_nm", None),
 ])
 def test_recovers_hidden_parameters_within_stated_uncertainty(flown, result, name, abs_bound):
     tru = twin.truth(flown[0])

@@ -121,8 +121,15 @@ def truth(hidden: dict, robot=None) -> dict:
     u = (1 + np.asarray(p["acc_scale_err"])) * (Rbi.T @ f_body) + np.asarray(p["acc_bias_ms2"])
     u = u / np.linalg.norm(u)
     trim = [-math.asin(u[1]), math.atan2(u[0], u[2])]
+    # torque trim: the torque command that makes the true modules (k_i x the nominal) hold zero
+    # torque at hover through the flight software's allocation, [T, tau] = M diag(1/k) M^-1 [W, 0, 0, 0]
+    fw = rb.firmware_overrides("hoverfly")
+    M = np.vstack([np.ones(4), np.asarray(fw["allocate.module_y_m"]), -np.asarray(fw["allocate.module_x_m"]),
+                   np.asarray(fw["allocate.yaw_arm_m"])])
+    u = M @ np.diag(1.0 / k) @ np.linalg.solve(M, np.array([W, 0.0, 0.0, 0.0]))
     return {
         "lift_scale": k.tolist(),
+        "torque_trim_nm": u[1:].tolist(),
         "actuator_delay_s": float(p["dea_tau_s"]),
         "drag_n_s_per_m": b,
         "rot_damping_nms": D.tolist(),
