@@ -390,6 +390,19 @@ SCHEMA: Dict[str, Any] = {
                                            "statistics of the filtered chain); 0: per internal sample"),
         }
     ),
+    # --- values identified from flight logs that the description otherwise derives (hoverfly identify,
+    # docs/identify.md): they replace the derived ones ---
+    "identified": Table(
+        {
+            "inertia_kgm2": Num("kg m^2", (3,), lo=0.0, lo_open=True, required=False,
+                                doc="principal inertia (roll, pitch, yaw), replaces the components' diagonal"),
+            "rot_damping_extra_nms": Num("N m s", (3,), lo=0.0, required=False,
+                                         doc="rotational damping beyond the counter-force at the lift centres "
+                                             "(the plant's rot_damping_nms), replaces the wing-pair yaw term"),
+        },
+        required=False,
+    ),
+    # --- end identified ---
     # --- power budget and design what-ifs (hoverfly budget; docs/experiments.md, "Design budget") ---
     "power": Table(
         {
@@ -1073,6 +1086,10 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         fail(f"configs.{config}.paper_mass_kg",
              f"the components of this configuration sum to {mass * 1e3:.4f} g, not "
              f"{cfg['paper_mass_kg'] * 1e3:.4f} +- {cfg['paper_mass_tol_kg'] * 1e3:.4f} g")
+    ident = data.get("identified", {})
+    if "inertia_kgm2" in ident:  # identified from a flight: replaces the components' diagonal
+        for i in range(3):
+            J[i, i] = float(ident["inertia_kgm2"][i])
     if np.any(np.linalg.eigvalsh(J) <= 0):
         fail("components", "the inertia tensor is not positive definite")
     off = np.abs(J - np.diag(np.diag(J))).max() / np.diag(J).min()
@@ -1146,6 +1163,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     h2 = float(np.mean(mpos[:, 2] ** 2))
     r2 = float(np.mean(mpos[:, 0] ** 2 + mpos[:, 1] ** 2))
     derived["damping_total_nms"] = np.array([b * h2, b * h2, b * (r2 + s_wing ** 2)])
+    if "rot_damping_extra_nms" in ident:  # identified from a flight: replaces the wing-pair yaw term
+        derived["rot_damping_nms"] = np.asarray(ident["rot_damping_extra_nms"], dtype=float)
+        derived["damping_total_nms"] = np.array([b * h2, b * h2, b * r2]) + derived["rot_damping_nms"]
     derived["ge_radius_m"] = mods["wing_length_m"]
 
     # ---- tether -------------------------------------------------------------------------------
@@ -1294,6 +1314,10 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     direct["tof_offset_m"] = "sensors.tof.range_offset_m"
     for k in ("sign_x", "sign_y", "swap_xy"):
         direct[f"flow_{k}"] = f"sensors.flow.{k}"
+    if "inertia_kgm2" in ident:
+        plant_src["inertia_kgm2"] = f"{S['identified.inertia_kgm2']} [identified.inertia_kgm2]"
+    if "rot_damping_extra_nms" in ident:
+        plant_src["rot_damping_nms"] = f"{S['identified.rot_damping_extra_nms']} [identified.rot_damping_extra_nms]"
     for name, _n in PLANT_PARAM_FIELDS:
         if name in plant_src:
             dsrc[f"plant.{name}"] = plant_src[name]

@@ -14,8 +14,10 @@ belief in [calibration]; a fitted twin holds the identified value in both):
   flow_axes            -> sensors.flow.sign_x/sign_y/swap_xy and calibration.flow_sign_x/...
   flow_latency_s       -> sensors.flow.latency_s (minus half a tick: the stamp's mean wait)
   tof_offset_m (or the ground value) -> sensors.tof.range_offset_m and calibration.tof_offset_m
-Inertia, rotational damping and the vibration spectrum are reported, not written: the description
-derives inertia and damping from its components and geometry, and has no field for a spectrum."""
+  vibration_gain       -> sensors.imu.vibration_gain; ripple_drag_scale -> modules.ripple_drag_frac
+  inertia_kgm2         -> identified.inertia_kgm2 (replaces the components' diagonal)
+  rot_damping_nms (yaw)-> identified.rot_damping_extra_nms (the total minus the counter-force's share)
+The spectrum's lines are reported, not written (no field for them)."""
 from __future__ import annotations
 
 import json
@@ -63,6 +65,22 @@ def _edit(lines, table: str, key: str, value, source: str, integer=False):
         raise WriteError(f"[{table}] {key}: not in the description (cannot place the identified value)")
     lines[hit_v] = f"{key} = {str(int(value)) if integer else _val(value)}"
     lines[hit_s] = f"{key}_source = {json.dumps(source)}"
+
+
+def _set_or_add(lines, table: str, key: str, value, source: str):
+    """_edit, or add the key (and the table at the end) when the description has none."""
+    try:
+        _edit(lines, table, key, value, source)
+        return
+    except WriteError:
+        pass
+    head = next((i for i, ln in enumerate(lines) if re.match(rf"^\s*\[{re.escape(table)}\]\s*$", ln)), None)
+    new = [f"{key} = {_val(value)}", f"{key}_source = {json.dumps(source)}"]
+    if head is None:
+        lines += ["", "# " + "-" * 96, "# Identified from a flight log (hoverfly identify): values the description otherwise derives",
+                  "# " + "-" * 96, f"[{table}]"] + new
+    else:
+        lines[head + 1:head + 1] = new
 
 
 def fitted_lines(res, log_name: str):
@@ -139,6 +157,24 @@ def fitted_lines(res, log_name: str):
         e = est["ripple_drag_scale"]
         put("modules", "ripple_drag_frac", float(np.clip(rb.data["modules"]["ripple_drag_frac"] * e.value, 0.0, 3.0)), e,
             "the description's value times the fitted scale")
+    if "inertia_kgm2" in est:
+        e = est["inertia_kgm2"]
+        _set_or_add(lines, "identified", "inertia_kgm2", [float(x) for x in e.value], src(e))
+        written.append("identified.inertia_kgm2")
+    if "rot_damping_nms" in est:
+        e = est["rot_damping_nms"]
+        D = np.asarray(e.value, float)
+        if np.isfinite(D[2]):
+            from .model import Geometry, drag_wrench
+
+            geo = Geometry(rb)
+            b = float(est["drag_n_s_per_m"].value) if "drag_n_s_per_m" in est else geo.drag_n_s_per_m
+            _, t1 = drag_wrench(geo, np.full((1, 4), geo.hover_lift_n), np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))
+            extra = max(0.0, float(D[2] + b * t1[0, 2]))
+            _set_or_add(lines, "identified", "rot_damping_extra_nms", [0.0, 0.0, extra],
+                        src(e, f"yaw: the fitted total {D[2]:.4g} N m s minus the counter-force's "
+                               f"{-b * t1[0, 2]:.4g}; roll/pitch 0 (not identified: the counter-force's b h^2 alone)"))
+            written.append("identified.rot_damping_extra_nms")
     tof = est.get("tof_offset_m") or est.get("tof_offset_ground_m")
     if tof is not None:
         v = float(np.clip(tof.value, -0.05, 0.05))
