@@ -77,6 +77,9 @@ def test_fitted_description_is_a_normal_one(flown, result, tmp_path):
     assert np.allclose(k, result.estimates["lift_scale"].value, atol=1e-12)
     assert abs(p["drag_n_s_per_m"] - result.estimates["drag_n_s_per_m"].value) < 1e-12
     assert "calibration.flow_sign_x" in keys
+    # [identified]: the plant flies the fitted inertia (the components' diagonal replaced)
+    assert np.allclose(p["inertia_kgm2"], result.estimates["inertia_kgm2"].value, rtol=1e-12)
+    assert src["plant.inertia_kgm2"].startswith("measurement: identified from rec.bin")
 
 
 def test_without_mocap_says_what_it_cannot_identify(flown):

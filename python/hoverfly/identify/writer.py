@@ -92,7 +92,7 @@ def fitted_lines(res, log_name: str):
 
     def src(e, extra=""):
         s = np.atleast_1d(np.asarray(e.sigma, float))
-        return (f"measurement: identified from {log_name}: {e.method}; 1-sigma {', '.join(f'{x:.3g}' for x in s)} {e.unit}"
+        return (f"measurement: identified from {log_name}: {e.method}; 1-sigma {', '.join(f'{x:.3g}' if np.isfinite(x) else 'n/a' for x in s)} {e.unit}"
                 + (f"; {extra}" if extra else "") + " (hoverfly identify)")
 
     def put(table, key, value, e, extra="", integer=False):
