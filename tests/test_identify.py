@@ -196,3 +196,15 @@ def test_hover_log_without_mocap(tmp_path):
     assert np.all(np.abs(k - (1 + np.array([0.04, -0.03, 0.05, -0.05]))) < 0.01), k
     reasons = {n.name: n.reason for n in res.not_identified}
     assert "no excitation" in reasons["drag_n_s_per_m"]
+
+
+def test_cli_sim2real_plots_and_json(flown, tmp_path):
+    import json
+
+    _h, log, mo, _d = flown
+    r = _run("sim2real", str(log), str(mo), "--robot", "hsiao2026", "--plots", str(tmp_path / "p"), "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert set(d["open_loop"]) == {"0.1s", "1s", "5s"} and "position_error_cm_rms" in d["closed_loop"]
+    for f in d["plots"]:
+        assert Path(f).stat().st_size > 1000
