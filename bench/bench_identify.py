@@ -11,6 +11,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from hoverfly.identify import identify, twin
 
 
@@ -37,13 +39,20 @@ def main():
                 print(f"{name:<24}{i:>3}{tv:>14.6g}{v:>14.6g}{s:>12.3g}{z:>10.2f}  {'yes' if ok else 'NO'}")
                 tot += 1
                 ok_n += ok
-                p = per.setdefault(name, [0, 0])
+                p = per.setdefault(name, [0, 0, []])
                 p[0] += 1
                 p[1] += ok
+                p[2].append((tv, v, s, z))
             print("not identified: " + "; ".join(n.name for n in res.not_identified))
     print(f"\nsummary: {ok_n} of {tot} recovered values within 3 sigma of the hidden truth")
-    for name, (n, k) in per.items():
-        print(f"  {name:<24} {k}/{n}")
+    print(f"  {'quantity':<24} within  {'hidden range':>24}  {'median |err|':>12} {'max |err|':>10} {'median sigma':>12} {'max err/sigma':>13}")
+    for name, (n, k, vals) in per.items():
+        t = np.array([x[0] for x in vals])
+        e = np.abs(np.array([x[1] - x[0] for x in vals]))
+        sg = np.array([x[2] for x in vals])
+        z = np.array([x[3] for x in vals])
+        print(f"  {name:<24} {k:>2}/{n:<3} {t.min():>11.4g} .. {t.max():<11.4g} {np.median(e):>12.3g} {e.max():>10.3g} "
+              f"{np.median(sg):>12.3g} {z.max():>13.2f}")
 
 
 if __name__ == "__main__":
