@@ -92,6 +92,18 @@ def identify(log_path, mocap_path=None, *, robot="hsiao2026", config: str = "wit
             ov["dea_tau_s"] = float(tau_e.value)
         if "inertia_kgm2" in est:   # the ripple's angular part reaches the IMU as alpha x r_imu
             ov["inertia_kgm2"] = [float(x) for x in est["inertia_kgm2"].value]
+        # and what the flight software needs to fly the prediction like the log (the dump's
+        # calibration undoes the identified mounting, not the description's)
+        if "drag_n_s_per_m" in est:
+            ov["drag_n_s_per_m"] = float(est["drag_n_s_per_m"].value)
+        if "flow_axes" in est:
+            sx, sy, sw = (float(x) for x in est["flow_axes"].value)
+            ov.update(flow_sign_x=sx, flow_sign_y=sy, flow_swap_xy=sw)
+        if "flow_rad_per_count" in est:
+            ov["flow_rad_per_count"] = float(est["flow_rad_per_count"].value)
+        tof_e = est.get("tof_offset_m") or est.get("tof_offset_ground_m")
+        if tof_e is not None:
+            ov["tof_offset_m"] = float(tof_e.value)
         put(vibration.twin_gain(fd, rb, lines, ov))
     if fd.mocap is None:
         nid.append(NotIdentified("mocap_latency_s", "delays", "no motion capture"))

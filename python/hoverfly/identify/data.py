@@ -145,7 +145,7 @@ def _mocap_on_ticks(fd: FlightData, mocap_path) -> MocapOnTicks:
     # refine the clock offset on the attitude itself (rates differentiated from a noisy mocap
     # quaternion are mostly noise): the flight software's q_thrust against the mocap attitude,
     # the relative rotation high-passed (minus its 0.5 s moving mean: trim, drift), lags within
-    # +-15 ms of the first search. q_thrust(t) shows the body at t - (d_imu + tick/2): the gyro's
+    # +-100 ms of the first search. q_thrust(t) shows the body at t - (d_imu + tick/2): the gyro's
     # low-pass group delay and half a tick of the filter's integration (measured on the twin: 2.9 ms).
     if fd.flying.sum() > 500:
         from .stats import butterworth2_delay_s, parabola_min
@@ -156,19 +156,24 @@ def _mocap_on_ticks(fd: FlightData, mocap_path) -> MocapOnTicks:
         d_att = butterworth2_delay_s(float(fd.imu_lpf_hz)) + 0.5 * fd.dt
         qm_mb = Q.mul(mo.quat, np.broadcast_to(q_mb, mo.quat.shape))
         okm = np.all(np.isfinite(qm_mb), axis=1)
-        lags = np.arange(-0.015, 0.01501, 0.0002)
         k = max(2, int(round(0.5 / fd.dt)))
-        cost = []
-        for L in lags:
+
+        def cost_at(L):
             qm = Q.slerp_rows(mo.time_s[okm], qm_mb[okm], tt - d_att - (s.offset_s + L))
             okq = np.all(np.isfinite(qm), axis=1) & np.all(np.isfinite(qf), axis=1)
             e = Q.mul(Q.conj(np.where(okq[:, None], qm, [1.0, 0, 0, 0])), np.where(okq[:, None], qf, [1.0, 0, 0, 0]))
             e = 2.0 * np.where(e[:, :1] < 0, -e, e)[:, 1:]
             c = np.cumsum(np.vstack([np.zeros((1, 3)), e]), axis=0)
             hp = e[k // 2:k // 2 + len(e) - k + 1] - (c[k:] - c[:-k]) / k
-            cost.append(float((hp ** 2).sum()))
-        best = parabola_min(lags, np.array(cost))
-        if abs(best) < 0.0149:
+            return float((hp ** 2).sum())
+
+        # +-100 ms at 2 ms (the magnitude correlation was off by up to 21 ms on the twin), then
+        # +-3 ms at 0.1 ms around the best
+        coarse = np.arange(-0.100, 0.1001, 0.002)
+        c0 = coarse[int(np.argmin([cost_at(L) for L in coarse]))]
+        fine = c0 + np.arange(-0.003, 0.00301, 0.0001)
+        best = parabola_min(fine, np.array([cost_at(L) for L in fine]))
+        if abs(best) < 0.0995:
             s = sync.SyncResult(s.offset_s + best, "attitude", s.score,
                                 f"refined by {best * 1e3:+.2f} ms on the attitude")
     tm = mo.time_s + s.offset_s

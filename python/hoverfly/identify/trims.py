@@ -84,7 +84,9 @@ def rest_gyro_bias(fd):
     sig_n = np.maximum(g.std(axis=0), 1e-12)
     q_bias = lsb / math.pi * np.exp(-2 * math.pi ** 2 * (sig_n / lsb) ** 2) if lsb > 0 else 0.0
     walk = float(fd.walk_rads) * math.sqrt(max(rows.size * fd.dt, fd.dt)) if hasattr(fd, "walk_rads") else 0.0
-    sd = np.sqrt(sd ** 2 + q_bias ** 2 + walk ** 2)
+    # the first-harmonic bound assumes the noise the codes show; quantised codes overstate it, and on
+    # 16 perturbed twins the rest mean was off by up to 0.16 LSB: a floor of 0.1 LSB
+    sd = np.sqrt(sd ** 2 + q_bias ** 2 + walk ** 2 + (0.1 * lsb) ** 2)
     return Estimate("gyro_bias_rest_rads", g.mean(axis=0), sd, "rad/s", "mean gyro on the ground, drive off",
                     "trims", f"{rows.size * fd.dt:.2f} s before take-off; sigma includes the quantiser's bias "
                              f"({lsb:.2e} rad/s LSB) and the bias walk")

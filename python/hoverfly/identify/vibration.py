@@ -102,15 +102,19 @@ def twin_gain(fd, robot, lines, plant_overrides, seed: int = 0):
         f0 = float(e.detail.split(" Hz")[0])
         am, sm = _line_amp(x_meas, fs, f0, ax)
         ap, sp = _line_amp(x_pred, fs, f0, ax)
-        if ap <= 0 or not np.isfinite(ap):
+        if ap <= 0 or not np.isfinite(ap) or not np.isfinite(sp):
             continue
         r = am / ap
-        # + 1 % floor: the accelerometer scale and the fitted lifts and inertia the prediction uses
-        sr = r * math.sqrt((sm / am if am > 0 else 0.0) ** 2 + (sp / ap) ** 2 + 0.01 ** 2)
+        # + 3 % floor: the accelerometer scale and the fitted lifts and inertia the prediction uses
+        # (on 16 perturbed twins the ratio was off by up to 5.7 % with a 1 % floor)
+        sr = r * math.sqrt((sm / am if am > 0 else 0.0) ** 2 + (sp / ap) ** 2 + 0.03 ** 2)
         ratios[(ax, round(f0))] = (r, sr)
         out.append(Estimate(f"vibration_ratio_{'xyz'[ax]}_{f0:.1f}hz", r, sr, "1", "measured / twin-predicted line "
                             "amplitude (twin at vibration_gain 1)", "vibration",
                             f"predicted {ap:.4g} m/s^2 at {f0:.1f} Hz"))
+    if not ratios:
+        return out + [NotIdentified("vibration_gain", "vibration", "the twin's prediction flight has no steady "
+                                    "4 s of flight to measure its lines on")]
     z = [v for (ax, fr), v in ratios.items() if ax == 2]
     xs = [v for (ax, fr), v in ratios.items() if ax == 0]
     if z:
