@@ -105,9 +105,9 @@ def twin_gain(fd, robot, lines, plant_overrides, seed: int = 0):
         if ap <= 0 or not np.isfinite(ap) or not np.isfinite(sp):
             continue
         r = am / ap
-        # + 3 % floor: the accelerometer scale and the fitted lifts and inertia the prediction uses
-        # (on 16 perturbed twins the ratio was off by up to 5.7 % with a 1 % floor)
-        sr = r * math.sqrt((sm / am if am > 0 else 0.0) ** 2 + (sp / ap) ** 2 + 0.03 ** 2)
+        # + 1 % floor: the accelerometer's scale tolerance (the prediction flies the fitted lifts,
+        # lag, inertia and sensor mounting; on 16 perturbed twins the ratio was within 0.3 %)
+        sr = r * math.sqrt((sm / am if am > 0 else 0.0) ** 2 + (sp / ap) ** 2 + 0.01 ** 2)
         ratios[(ax, round(f0))] = (r, sr)
         out.append(Estimate(f"vibration_ratio_{'xyz'[ax]}_{f0:.1f}hz", r, sr, "1", "measured / twin-predicted line "
                             "amplitude (twin at vibration_gain 1)", "vibration",
