@@ -22,6 +22,8 @@
     hoverfly mission COURSE --planner operator|auto [--script FILE] [--runs N --seed S] [--plots DIR] [--json]
                                                         an obstacle course to the sunflower (docs/missions.md)
     hoverfly teleop COURSE [--keys FILE]                fly the twin live from the keyboard
+    hoverfly identify LOG [MOCAP] --robot R --out FITTED.toml   fit the twin to a flight log (docs/identify.md)
+    hoverfly sim2real LOG MOCAP --robot FITTED.toml [--plots DIR] [--json]   twin vs flight prediction errors
     hoverfly version
 """
 
@@ -263,6 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     _mission.add_parser(sub)
     # --- end missions ---
+
+    # --- identification: identify, sim2real (hoverfly/identify/commands.py) ---
+    from .identify import commands as _identify_commands
+
+    _identify_commands.add_parsers(sub)
+    # --- end identification ---
 
     p = sub.add_parser("version", help="print the version")
     p.set_defaults(func=_cmd_version)
