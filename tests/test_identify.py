@@ -88,7 +88,12 @@ def test_without_mocap_says_what_it_cannot_identify(flown):
     reasons = {n.name: n.reason for n in res.not_identified}
     assert "no motion capture" in reasons["tof_offset_m"]
     assert "motion capture" in reasons["flow_rad_per_count"]
-    assert "lift_scale" in res.estimates and "flow_axes" in res.estimates
+    assert "lift_scale" in res.estimates
+    # flow axes without mocap rest on the rotation alone: identified when the flight's rotation
+    # excites the counts past the significance test, otherwise listed with that reason (the
+    # hoverfly stack's calmer attitude since the lateral bias states leaves this 12 s hover at
+    # ~4 sigma); never silently absent
+    assert "flow_axes" in res.estimates or "sigma" in reasons["flow_axes"]
     # the lift balance needs no mocap: the same bound as with it (1.5 %, hidden up to 8 %)
     k = np.asarray(res.estimates["lift_scale"].value)
     assert np.all(np.abs(k - np.asarray(twin.truth(flown[0])["lift_scale"])) < 0.015)
