@@ -1,0 +1,195 @@
+/* planner.h — the onboard high-level planner (1-2 Hz, the MCU's second core): take off, fly to
+ * the flower prior, find the flower head with the downward ToF, land on it. No operator.
+ *
+ * It sees ONLY what the robot has (hf_planner_input_t): the flight software's estimates (nav
+ * position/velocity/yaw, altitude estimate and validity, lateral validity, commander mode and
+ * setpoint) and the downward ToF samples since the last update, plus a prior on the flower
+ * (hf_flower_prior_t: head centre, 1-sigma horizontal uncertainty, head radius). There is no
+ * field for the simulator's truth; the output is one hf_command_t for the commander.
+ *
+ *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (goto the search start) -> SEARCH (raster lines
+ *   across the prior region) -> CROSS (a line across the first chord found) -> REFINE (a line
+ *   along the first axis through the cross chord's middle) -> APPROACH (goto the head centre at
+ *   cruise, then down to approach height) -> LAND -> DONE       (FAILED: gave up, landing)
+ *
+ * Finding the head relative to what the ToF sees, not the prior alone (the lateral estimate
+ * drifts): the planner follows the surface elevation under the robot from the ToF steps. The
+ * robot's own height changes slowly (a few mm between 30 Hz samples) while flying over an edge
+ * makes the range jump by the step (the histogram-peak sensor switches surface once the nearer
+ * one fills ~30 % of the cone); a jump of more than step_m, confirmed by the next sample, moves the
+ * tracked elevation by minus the jump. A sample is "head" when the elevation is above the lowest
+ * one of the current line by head_level_fraction of the prior's head height. The entry and exit
+ * points of the head on a line (nav position at the sample times, Hermite-interpolated between
+ * updates) give a chord whose middle is the head centre along that line — the cone's edge bias is
+ * the same at entry and exit, so it cancels in the middle. Two crossed chords give the centre in
+ * the nav frame, the frame the robot then flies in, so the estimate's drift only matters from the
+ * last chord to touchdown (a few seconds).
+ *
+ * Environment assumptions (documented in docs/planner.md): the nav frame at take-off is the
+ * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
+ * max_obstacle_height_m (no lateral sensing: the robot cruises above every obstacle at
+ * cruise_clearance_m, the flight software's terrain following holding it above whatever is
+ * below); the floor around the flower is flat within a step_m.
+ *
+ * Bounded memory: everything in hf_planner_t; at most HF_PLANNER_MAX_TOF samples per update (the
+ * oldest beyond that are the caller's to drop; 30 Hz for 1 s is 30). Never NaN: non-finite inputs
+ * are ignored (the planner holds), every target is clamped to the search region and heights.
+ */
+#ifndef HOVERFLY_PLANNER_H
+#define HOVERFLY_PLANNER_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "hoverfly/commander.h"
+
+#define HF_PLANNER_MAX_TOF 64
+
+typedef enum {
+    HF_PLAN_IDLE = 0,
+    HF_PLAN_TAKEOFF = 1,
+    HF_PLAN_CLIMB = 2,
+    HF_PLAN_TRANSIT = 3,
+    HF_PLAN_SEARCH = 4,
+    HF_PLAN_CROSS = 5,
+    HF_PLAN_REFINE = 6,
+    HF_PLAN_APPROACH = 7,
+    HF_PLAN_DESCEND = 8,
+    HF_PLAN_LAND = 9,
+    HF_PLAN_DONE = 10,
+    HF_PLAN_FAILED = 11,
+} hf_plan_phase_t;
+
+typedef enum {
+    HF_PLAN_OK = 0,
+    HF_PLAN_FAIL_NOT_FOUND = 1,  /* the raster ended without a head chord */
+    HF_PLAN_FAIL_TIMEOUT = 2,    /* mission_timeout_s passed */
+    HF_PLAN_FAIL_ESTIMATE = 3,   /* altitude estimate invalid for too long */
+    HF_PLAN_FAIL_LOST_HEAD = 4,  /* the head was not under the robot before landing, retries spent */
+    HF_PLAN_FAIL_GROUNDED = 5,   /* the commander landed / disarmed on its own */
+} hf_plan_failure_t;
+
+typedef struct {
+    float pos_m[3];       /* prior head centre, world frame = nav frame at take-off */
+    float sigma_m;        /* 1-sigma horizontal uncertainty of pos_m */
+    float head_radius_m;
+} hf_flower_prior_t;
+
+typedef struct {
+    float t_s;            /* sample time (flight-software clock) */
+    float range_m;        /* distance along the sensor axis */
+    float status;         /* reliability 0..63 (0: no object) */
+} hf_planner_range_t;
+
+typedef struct {
+    float t_s;            /* flight-software time of this update */
+    float nav_pos_m[3];   /* nav.pos_m: x, y (lateral filter), z = height above the surface */
+    float nav_vel_ms[3];
+    float nav_yaw_rad;
+    float alt_z_m;
+    float alt_zdot_ms;
+    bool alt_valid;
+    bool lat_valid;
+    uint8_t mode;         /* hf_mode_t */
+    bool airborne;
+    float sp_pos_m[3];    /* the commander's current setpoint */
+    uint32_t n_tof;
+    hf_planner_range_t tof[HF_PLANNER_MAX_TOF]; /* downward ToF since the last update, in order */
+} hf_planner_input_t;
+
+typedef struct {
+    float cruise_clearance_m;     /* cruise height above the higher of head and obstacles */
+    float max_obstacle_height_m;  /* environment assumption (no lateral sensing) */
+    float approach_height_m;      /* height above the head before LAND */
+    float scan_speed_ms;          /* operator-rate speed along a search line */
+    float transit_speed_ms;       /* top speed of the steered moves between lines */
+    float climb_speed_ms;         /* top vertical speed of the steered climb / descent */
+    float search_sigmas;          /* search half-width: search_sigmas * sigma + head radius */
+    float search_min_half_m;      /* ... at least this */
+    float line_spacing_radii;     /* raster line spacing in head radii */
+    float cross_margin_m;         /* cross/refine lines extend this beyond 2 head radii */
+    float step_m;                 /* range jump (against the predicted range) that is a surface step */
+    float step_fraction;          /* ... at least this fraction of the prior's head height */
+    float head_level_fraction;    /* head: elevation above the line's lowest by this x head height */
+    float min_reliability;        /* ToF samples below are skipped */
+    float min_chord_m;            /* shorter head chords are noise */
+    float max_chord_radii;        /* longer chords (in head radii) are not the head */
+    float update_period_s;        /* the planner's period (the steering law's step) */
+    float steer_gain;             /* fraction of the remaining distance covered per period */
+    float arrive_m;               /* the setpoint has arrived this close to the target */
+    float settle_tol_m;           /* ... and the estimate is this close (or settle_s passed) */
+    float settle_s;
+    float move_timeout_s;         /* a move that never settles: go on anyway */
+    float estimate_timeout_s;     /* altitude invalid this long: fail (land) */
+    float mission_timeout_s;      /* give up and land after this long */
+    float retries;                /* re-searches / re-take-offs after losing the head */
+} hf_planner_params_t;
+
+typedef struct {
+    uint8_t kind;                 /* hf_plan_phase_t of the line: SEARCH, CROSS or REFINE */
+    float dir[2];                 /* unit direction of travel */
+    float start_m[2];             /* nav frame */
+    float length_m;
+    bool have_entry, have_exit, in_head;
+    float entry_m[2], exit_m[2];  /* nav positions of the chord ends */
+    float chord_m;
+    float min_elev_m;             /* lowest surface elevation seen on this line */
+} hf_plan_line_t;
+
+typedef struct {
+    hf_planner_params_t p;
+    hf_flower_prior_t prior;
+    uint8_t phase;                /* hf_plan_phase_t */
+    uint8_t failure;              /* hf_plan_failure_t */
+    bool started;
+    float t_start_s, t_phase_s;
+    float cruise_m;               /* cruise height above the surface below */
+    float search_half_m;
+    float line_spacing_m;
+    float step_m;                 /* the step threshold in use */
+    float axis_u[2], axis_w[2];   /* the raster frame */
+    int32_t raster_index;         /* next raster line: offsets 0, +1, -1, +2, -2 ... */
+    int32_t raster_lines;
+    hf_plan_line_t line;
+    bool line_active;             /* flying along the line (else: moving to its start) */
+    float target_m[3];            /* the current move's target */
+    bool moving, settling;
+    float t_move_s, t_settle_s;
+    bool have_head;               /* head_m holds a crossed-chord estimate */
+    float head_m[2];              /* estimated head centre (nav frame) */
+    float floor_elev_m;           /* the floor's elevation at the last line */
+    uint32_t takeoffs;
+    /* surface tracking from the ToF */
+    bool have_range;
+    float last_range_m, last_range_t_s;
+    float range_rate_ms;          /* the range's rate from the robot's own vertical motion */
+    bool step_pending;
+    float pending_range_m;
+    float pending_jump_m;
+    float pending_t_s;
+    float elev_m;                 /* tracked surface elevation (relative; jumps at steps) */
+    uint32_t steps;
+    /* the previous update's nav (for interpolating sample positions) */
+    bool have_prev;
+    float prev_t_s, prev_pos_m[2], prev_vel_ms[2];
+    float invalid_s;
+    int32_t retries_left;
+    uint32_t updates;
+    uint32_t head_samples;        /* samples classified as head, whole mission */
+    uint32_t chords;
+} hf_planner_t;
+
+typedef struct {
+    bool send;                    /* a command to send now */
+    hf_command_t cmd;
+    uint8_t phase;                /* hf_plan_phase_t after this update */
+    bool done;                    /* DONE or FAILED and on the ground */
+} hf_planner_output_t;
+
+void hf_planner_params_default(hf_planner_params_t *p);
+void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flower_prior_t *prior);
+void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out);
+const char *hf_planner_phase_name(uint8_t phase);
+const char *hf_planner_failure_name(uint8_t failure);
+
+#endif

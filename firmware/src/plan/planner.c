@@ -1,0 +1,590 @@
+/* planner.c — the onboard high-level planner (planner.h). */
+#include "hoverfly/planner.h"
+
+#include <string.h>
+
+#include "hoverfly/hf_math.h"
+
+void hf_planner_params_default(hf_planner_params_t *p) {
+    p->cruise_clearance_m = 0.08f;    /* ~3 body heights over the head: the cone (24 deg) sees 3.4 cm */
+    p->max_obstacle_height_m = 0.15f; /* environment assumption; raise it for taller courses */
+    p->approach_height_m = 0.05f;     /* the paper's hover height, then LAND */
+    p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
+    p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
+    p->climb_speed_ms = 0.10f;
+    p->search_sigmas = 2.5f;
+    p->search_min_half_m = 0.05f;
+    p->line_spacing_radii = 1.6f;     /* every centre within 0.8 R of a line: chords >= 1.2 R */
+    p->cross_margin_m = 0.03f;
+    p->step_m = 0.02f;                /* 8x the ToF's 1-sigma at 0.3 m */
+    p->step_fraction = 0.25f;         /* 5 cm for a 20 cm head: what a climbing robot never misses by */
+    p->head_level_fraction = 0.5f;
+    p->min_reliability = 10.0f;
+    p->min_chord_m = 0.01f;
+    p->max_chord_radii = 3.5f;        /* 2 radii + the cone footprint at cruise, with margin */
+    p->update_period_s = 0.5f;        /* 2 Hz */
+    p->steer_gain = 0.8f;
+    p->arrive_m = 0.003f;
+    p->settle_tol_m = 0.02f;
+    p->settle_s = 1.0f;
+    p->move_timeout_s = 15.0f;
+    p->estimate_timeout_s = 2.0f;
+    p->mission_timeout_s = 110.0f;
+    p->retries = 2.0f;
+}
+
+const char *hf_planner_phase_name(uint8_t phase) {
+    static const char *const names[] = {"idle", "takeoff", "climb", "transit", "search", "cross",
+                                        "refine", "approach", "descend", "land", "done", "failed"};
+    return phase < sizeof names / sizeof names[0] ? names[phase] : "?";
+}
+
+const char *hf_planner_failure_name(uint8_t failure) {
+    static const char *const names[] = {"none", "head_not_found", "timeout", "estimate_invalid",
+                                        "lost_head", "grounded"};
+    return failure < sizeof names / sizeof names[0] ? names[failure] : "?";
+}
+
+/* ---- small helpers ------------------------------------------------------------------------ */
+static float head_height(const hf_planner_t *s) { return s->prior.pos_m[2]; }
+
+static void set_phase(hf_planner_t *s, uint8_t phase, float t_s) {
+    s->phase = phase;
+    s->t_phase_s = t_s;
+    s->moving = false;
+    s->settling = false;
+}
+
+static void cmd_base(hf_planner_output_t *out, uint8_t request) {
+    memset(&out->cmd, 0, sizeof out->cmd);
+    out->send = true;
+    out->cmd.fresh = true;
+    out->cmd.request = request;
+}
+
+static void cmd_rates(hf_planner_output_t *out, float vx, float vy, float vz) {
+    cmd_base(out, HF_REQ_OPERATOR);
+    out->cmd.rate[0] = vx;
+    out->cmd.rate[1] = vy;
+    out->cmd.rate[2] = vz;
+}
+
+static void cmd_goto(hf_planner_output_t *out, const float target_m[3], float yaw_rad) {
+    cmd_base(out, HF_REQ_GOTO);
+    for (int i = 0; i < 3; ++i) out->cmd.target_m[i] = target_m[i];
+    out->cmd.target_yaw_rad = yaw_rad;
+}
+
+static bool in_air(uint8_t mode) { return mode == HF_MODE_TAKEOFF || mode == HF_MODE_FLYING; }
+
+/* Nav position at time t from the previous and current updates (cubic Hermite on position and
+ * velocity; outside the interval, constant velocity from the nearer end, at most 0.2 s). */
+static void nav_at(const hf_planner_t *s, const hf_planner_input_t *in, float t, float xy[2]) {
+    float t1 = in->t_s;
+    if (!s->have_prev || t >= t1 || t1 - s->prev_t_s < 1e-3f) {
+        float dt = hf_clampf(t - t1, -0.2f, 0.2f);
+        for (int i = 0; i < 2; ++i) xy[i] = in->nav_pos_m[i] + in->nav_vel_ms[i] * dt;
+        return;
+    }
+    float t0 = s->prev_t_s;
+    if (t <= t0) {
+        float dt = hf_clampf(t - t0, -0.2f, 0.0f);
+        for (int i = 0; i < 2; ++i) xy[i] = s->prev_pos_m[i] + s->prev_vel_ms[i] * dt;
+        return;
+    }
+    float h = t1 - t0, u = (t - t0) / h;
+    float u2 = u * u, u3 = u2 * u;
+    float h00 = 2.0f * u3 - 3.0f * u2 + 1.0f, h10 = u3 - 2.0f * u2 + u;
+    float h01 = -2.0f * u3 + 3.0f * u2, h11 = u3 - u2;
+    for (int i = 0; i < 2; ++i)
+        xy[i] = h00 * s->prev_pos_m[i] + h10 * h * s->prev_vel_ms[i] + h01 * in->nav_pos_m[i] +
+                h11 * h * in->nav_vel_ms[i];
+}
+
+/* ---- lines -------------------------------------------------------------------------------- */
+/* A line from centre c (nav frame) along unit d, half-length half, run in direction d. */
+static void line_start(hf_planner_t *s, uint8_t kind, const float c[2], const float d[2], float half) {
+    hf_plan_line_t *l = &s->line;
+    memset(l, 0, sizeof *l);
+    l->kind = kind;
+    for (int i = 0; i < 2; ++i) {
+        l->dir[i] = d[i];
+        l->start_m[i] = c[i] - d[i] * half;
+    }
+    l->length_m = 2.0f * half;
+    l->min_elev_m = s->elev_m;
+    s->line_active = false; /* first fly to its start */
+}
+
+static float along(const float p[2], const float o[2], const float d[2]) {
+    return (p[0] - o[0]) * d[0] + (p[1] - o[1]) * d[1];
+}
+
+/* The head state of the line changed at a confirmed step at time t (first sample on the new
+ * surface): record chord ends. */
+static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t) {
+    hf_plan_line_t *l = &s->line;
+    if (!s->line_active || l->have_exit) return;
+    if (s->elev_m < l->min_elev_m) l->min_elev_m = s->elev_m;
+    bool head = s->elev_m - l->min_elev_m > s->p.head_level_fraction * head_height(s);
+    if (head && !l->in_head) {
+        nav_at(s, in, t, l->entry_m);
+        l->have_entry = true;
+        l->in_head = true;
+    } else if (!head && l->in_head) {
+        l->in_head = false;
+        if (l->have_entry) {
+            nav_at(s, in, t, l->exit_m);
+            float dx = l->exit_m[0] - l->entry_m[0], dy = l->exit_m[1] - l->entry_m[1];
+            float len = hf_sqrtf(dx * dx + dy * dy);
+            float r = s->prior.head_radius_m;
+            if (len >= s->p.min_chord_m && len <= s->p.max_chord_radii * r) {
+                l->have_exit = true;
+                l->chord_m = len;
+                s->chords++;
+            } else {
+                l->have_entry = false; /* not the head: keep looking on this line */
+            }
+        }
+    }
+}
+
+/* ---- surface tracking --------------------------------------------------------------------- */
+/* The robot's own height changes smoothly (its vertical speed is continuous: thrust limits the
+ * acceleration to a few m/s^2, a few mm of curvature between 30 Hz samples), so each sample is
+ * predicted from the last one and the range's rate; a miss by more than step_m is a candidate
+ * surface step, confirmed when the next sample continues from the new level (a lone outlier
+ * returns to the old one). The rate is kept across a step: the robot does not change speed
+ * because the surface below did. */
+static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf_planner_range_t *m) {
+    if (!hf_isfinitef(m->range_m) || !hf_isfinitef(m->t_s) || m->range_m <= 0.0f ||
+        m->status < s->p.min_reliability)
+        return;
+    float r = m->range_m, t = m->t_s;
+    if (!s->have_range) {
+        s->have_range = true;
+        s->last_range_m = r;
+        s->last_range_t_s = t;
+        s->range_rate_ms = 0.0f;
+        return;
+    }
+    float step = s->step_m;
+    float dt = hf_clampf(t - s->last_range_t_s, 0.0f, 0.5f);
+    float pred_old = s->last_range_m + s->range_rate_ms * dt;
+    if (s->step_pending) {
+        float dtp = hf_clampf(t - s->pending_t_s, 0.0f, 0.5f);
+        float pred_new = s->pending_range_m + s->range_rate_ms * dtp;
+        float to_new = r - pred_new, to_old = r - pred_old;
+        if (to_new < 0.0f) to_new = -to_new;
+        if (to_old < 0.0f) to_old = -to_old;
+        if (to_new < step) { /* confirmed: the surface moved by minus the jump */
+            s->elev_m -= s->pending_jump_m;
+            s->steps++;
+            s->step_pending = false;
+            line_surface(s, in, s->pending_t_s);
+            s->last_range_m = r;
+            s->last_range_t_s = t;
+            return;
+        }
+        s->step_pending = false;
+        if (to_old >= step) { /* another jump: take the pending one as real, look at this afresh */
+            s->elev_m -= s->pending_jump_m;
+            s->steps++;
+            line_surface(s, in, s->pending_t_s);
+            s->last_range_m = s->pending_range_m;
+            s->last_range_t_s = s->pending_t_s;
+            dt = hf_clampf(t - s->last_range_t_s, 0.0f, 0.5f);
+            pred_old = s->last_range_m + s->range_rate_ms * dt;
+        } /* else: a lone outlier, dropped */
+    }
+    float jump = r - pred_old;
+    if (jump > step || jump < -step) {
+        s->step_pending = true;
+        s->pending_range_m = r;
+        s->pending_jump_m = jump;
+        s->pending_t_s = t;
+        return;
+    }
+    /* smooth: the robot moved, not the surface; follow the rate (low-passed: ToF noise / dt) */
+    if (dt > 1e-3f) {
+        float rate = (r - s->last_range_m) / dt;
+        s->range_rate_ms += 0.5f * (rate - s->range_rate_ms);
+        s->range_rate_ms = hf_clampf(s->range_rate_ms, -1.0f, 1.0f);
+    }
+    s->last_range_m = r;
+    s->last_range_t_s = t;
+}
+
+static bool head_below(const hf_planner_t *s) {
+    return s->elev_m - s->floor_elev_m > s->p.head_level_fraction * head_height(s);
+}
+
+/* ---- steering ----------------------------------------------------------------------------- */
+/* Move the setpoint toward target with operator rates (re-sent each update: the link watchdog
+ * never freezes it for longer than a tick), the last few millimetres with a short goto. Returns
+ * true once the setpoint is there and the estimate has settled near it. */
+static bool steer(hf_planner_t *s, const hf_planner_input_t *in, const float target[3], float speed,
+                  hf_planner_output_t *out) {
+    if (!s->moving) {
+        s->moving = true;
+        s->settling = false;
+        s->t_move_s = in->t_s;
+    }
+    float d[3], dist2 = 0.0f;
+    for (int i = 0; i < 3; ++i) {
+        d[i] = target[i] - in->sp_pos_m[i];
+        dist2 += d[i] * d[i];
+    }
+    float dist = hf_sqrtf(dist2);
+    if (dist > s->p.arrive_m && !s->settling) {
+        if (dist < 0.02f) {
+            cmd_goto(out, target, in->nav_yaw_rad);
+            s->settling = true; /* a 2 cm goto ends within 0.15 s */
+            s->t_settle_s = in->t_s;
+            return false;
+        }
+        float v = s->p.steer_gain * dist / s->p.update_period_s;
+        if (v > speed) v = speed;
+        float k = v / dist;
+        cmd_rates(out, d[0] * k, d[1] * k, d[2] * k);
+        return false;
+    }
+    if (!s->settling) {
+        s->settling = true;
+        s->t_settle_s = in->t_s;
+        cmd_base(out, HF_REQ_HOLD);
+        return false;
+    }
+    cmd_base(out, HF_REQ_NONE); /* heartbeat */
+    float ex = in->nav_pos_m[0] - target[0], ey = in->nav_pos_m[1] - target[1];
+    bool near = ex * ex + ey * ey < s->p.settle_tol_m * s->p.settle_tol_m;
+    float since = in->t_s - s->t_settle_s;
+    if ((near && since >= s->p.update_period_s) || since >= s->p.settle_s ||
+        in->t_s - s->t_move_s > s->p.move_timeout_s) {
+        s->moving = false;
+        s->settling = false;
+        return true;
+    }
+    return false;
+}
+
+/* ---- the search plan ---------------------------------------------------------------------- */
+static void raster_line(hf_planner_t *s) {
+    int32_t k = s->raster_index; /* 0, +1, -1, +2, -2, ... */
+    int32_t m = (k + 1) / 2;
+    float off = (float)((k % 2 == 1) ? m : -m) * s->line_spacing_m;
+    float c[2], d[2];
+    float sign = (k % 2 == 0) ? 1.0f : -1.0f; /* alternate directions: shorter repositioning */
+    for (int i = 0; i < 2; ++i) {
+        c[i] = s->prior.pos_m[i] + s->axis_w[i] * off;
+        d[i] = s->axis_u[i] * sign;
+    }
+    line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
+}
+
+static float chord_half(const hf_planner_t *s) {
+    return 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
+}
+
+static void cross_line(hf_planner_t *s, const float centre[2]) {
+    line_start(s, HF_PLAN_CROSS, centre, s->axis_w, chord_half(s));
+}
+
+static void refine_line(hf_planner_t *s, const float centre[2]) {
+    line_start(s, HF_PLAN_REFINE, centre, s->axis_u, chord_half(s));
+}
+
+static void next_raster_or_fail(hf_planner_t *s, float t) {
+    s->raster_index++;
+    if (s->raster_index >= s->raster_lines) {
+        if (s->retries_left > 0) {
+            s->retries_left--;
+            s->raster_index = 0;
+        } else {
+            s->failure = HF_PLAN_FAIL_NOT_FOUND;
+            set_phase(s, HF_PLAN_FAILED, t);
+            return;
+        }
+    }
+    raster_line(s);
+    set_phase(s, HF_PLAN_SEARCH, t);
+}
+
+/* Run the current line: fly to its start, then along it at scan speed until its end or until a
+ * chord is complete (plus a margin). Returns true when the line is over. */
+static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out) {
+    hf_plan_line_t *l = &s->line;
+    if (!s->line_active) {
+        float tgt[3] = {l->start_m[0], l->start_m[1], in->sp_pos_m[2]};
+        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
+            s->line_active = true;
+            l->min_elev_m = s->elev_m;
+            l->in_head = false;
+            l->have_entry = false;
+            cmd_rates(out, l->dir[0] * s->p.scan_speed_ms, l->dir[1] * s->p.scan_speed_ms, 0.0f);
+        }
+        return false;
+    }
+    float sp[2] = {in->sp_pos_m[0], in->sp_pos_m[1]};
+    float progress = along(sp, l->start_m, l->dir);
+    bool past_chord = false;
+    if (l->have_exit) {
+        float e[2] = {in->nav_pos_m[0], in->nav_pos_m[1]};
+        past_chord = along(e, l->exit_m, l->dir) > s->p.cross_margin_m;
+    }
+    if (progress >= l->length_m || past_chord) {
+        cmd_base(out, HF_REQ_HOLD);
+        s->line_active = false;
+        s->floor_elev_m = l->min_elev_m;
+        return true;
+    }
+    cmd_rates(out, l->dir[0] * s->p.scan_speed_ms, l->dir[1] * s->p.scan_speed_ms, 0.0f);
+    return false;
+}
+
+static void chord_middle(const hf_plan_line_t *l, float mid[2]) {
+    mid[0] = 0.5f * (l->entry_m[0] + l->exit_m[0]);
+    mid[1] = 0.5f * (l->entry_m[1] + l->exit_m[1]);
+}
+
+/* Shift everything stored in the nav frame (the flight software resets the lateral origin to
+ * the robot's position at each take-off). */
+static void shift_frame(hf_planner_t *s, float dx, float dy) {
+    s->prior.pos_m[0] -= dx;
+    s->prior.pos_m[1] -= dy;
+    s->head_m[0] -= dx;
+    s->head_m[1] -= dy;
+}
+
+static void start_takeoff(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out) {
+    cmd_base(out, HF_REQ_TAKEOFF);
+    if (s->takeoffs > 0u) shift_frame(s, in->nav_pos_m[0], in->nav_pos_m[1]);
+    s->takeoffs++;
+    set_phase(s, HF_PLAN_TAKEOFF, in->t_s);
+}
+
+/* ---- API ---------------------------------------------------------------------------------- */
+void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flower_prior_t *prior) {
+    memset(s, 0, sizeof *s);
+    s->p = *p;
+    s->prior = *prior;
+    float r = prior->head_radius_m > 0.005f ? prior->head_radius_m : 0.005f;
+    s->prior.head_radius_m = r;
+    float sig = prior->sigma_m > 0.0f ? prior->sigma_m : 0.0f;
+    float top = prior->pos_m[2] > p->max_obstacle_height_m ? prior->pos_m[2] : p->max_obstacle_height_m;
+    s->cruise_m = top + p->cruise_clearance_m;
+    s->search_half_m = p->search_sigmas * sig + r;
+    if (s->search_half_m < p->search_min_half_m) s->search_half_m = p->search_min_half_m;
+    s->line_spacing_m = p->line_spacing_radii * r;
+    s->step_m = p->step_fraction * prior->pos_m[2];
+    if (s->step_m < p->step_m) s->step_m = p->step_m;
+    /* lines at offsets 0, +-1, +-2 ... spacing, covering +-search_half */
+    int32_t per_side = (int32_t)(s->search_half_m / s->line_spacing_m) + 1;
+    s->raster_lines = 2 * per_side + 1;
+    s->retries_left = (int32_t)p->retries;
+    s->axis_u[0] = 1.0f;
+    s->axis_w[1] = 1.0f;
+    s->phase = HF_PLAN_IDLE;
+}
+
+void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out) {
+    memset(out, 0, sizeof *out);
+    cmd_base(out, HF_REQ_NONE); /* by default a heartbeat */
+    bool finite = hf_isfinitef(in->t_s);
+    for (int i = 0; i < 3; ++i)
+        finite = finite && hf_isfinitef(in->nav_pos_m[i]) && hf_isfinitef(in->nav_vel_ms[i]) &&
+                 hf_isfinitef(in->sp_pos_m[i]);
+    s->updates++;
+    if (!finite) { /* hold where the setpoint is; never pass a NaN on */
+        if (in->mode == HF_MODE_FLYING) cmd_base(out, HF_REQ_HOLD);
+        out->phase = s->phase;
+        return;
+    }
+    if (!s->started) {
+        s->started = true;
+        s->t_start_s = in->t_s;
+    }
+    uint32_t n = in->n_tof < HF_PLANNER_MAX_TOF ? in->n_tof : HF_PLANNER_MAX_TOF;
+    for (uint32_t k = 0; k < n; ++k) track_sample(s, in, &in->tof[k]);
+
+    float t = in->t_s;
+    s->invalid_s = in->alt_valid ? 0.0f : s->invalid_s + s->p.update_period_s;
+    bool flying = in->mode == HF_MODE_FLYING;
+    uint8_t ph = s->phase;
+    if (ph != HF_PLAN_DONE && ph != HF_PLAN_FAILED && ph != HF_PLAN_LAND) {
+        if (t - s->t_start_s > s->p.mission_timeout_s) {
+            s->failure = HF_PLAN_FAIL_TIMEOUT;
+            set_phase(s, HF_PLAN_FAILED, t);
+        } else if (s->invalid_s > s->p.estimate_timeout_s) {
+            s->failure = HF_PLAN_FAIL_ESTIMATE;
+            set_phase(s, HF_PLAN_FAILED, t);
+        } else if (ph > HF_PLAN_TAKEOFF && !in_air(in->mode)) {
+            s->failure = HF_PLAN_FAIL_GROUNDED;
+            set_phase(s, HF_PLAN_FAILED, t);
+        }
+    }
+
+    switch (s->phase) {
+    case HF_PLAN_IDLE:
+        if (in->mode == HF_MODE_DISARMED || in->mode == HF_MODE_LANDED) start_takeoff(s, in, out);
+        break;
+    case HF_PLAN_TAKEOFF:
+        if (flying) {
+            set_phase(s, HF_PLAN_CLIMB, t);
+        } else if (!in_air(in->mode) && t - s->t_phase_s > 1.0f) { /* the commander aborted */
+            s->failure = HF_PLAN_FAIL_GROUNDED;
+            set_phase(s, HF_PLAN_FAILED, t);
+        }
+        break;
+    case HF_PLAN_CLIMB: {
+        if (!flying) break;
+        if (!s->moving) { /* hold x, y where the setpoint is */
+            s->target_m[0] = in->sp_pos_m[0];
+            s->target_m[1] = in->sp_pos_m[1];
+            s->target_m[2] = s->cruise_m;
+        }
+        if (steer(s, in, s->target_m, s->p.climb_speed_ms, out)) {
+            if (s->have_head) { /* a re-take-off after landing beside the head: look again there */
+                cross_line(s, s->head_m);
+                set_phase(s, HF_PLAN_CROSS, t);
+            } else {
+                set_phase(s, HF_PLAN_TRANSIT, t);
+            }
+        }
+        break;
+    }
+    case HF_PLAN_TRANSIT: {
+        /* the raster frame: u along the way in, w across */
+        float dx = s->prior.pos_m[0] - in->nav_pos_m[0], dy = s->prior.pos_m[1] - in->nav_pos_m[1];
+        float dn = hf_sqrtf(dx * dx + dy * dy);
+        if (dn > 0.01f) {
+            s->axis_u[0] = dx / dn;
+            s->axis_u[1] = dy / dn;
+        }
+        s->axis_w[0] = -s->axis_u[1];
+        s->axis_w[1] = s->axis_u[0];
+        s->raster_index = 0;
+        raster_line(s);
+        set_phase(s, HF_PLAN_SEARCH, t);
+        (void)run_line(s, in, out);
+        break;
+    }
+    case HF_PLAN_SEARCH:
+        if (run_line(s, in, out)) {
+            if (s->line.have_exit) {
+                float mid[2];
+                chord_middle(&s->line, mid);
+                s->head_m[0] = mid[0];
+                s->head_m[1] = mid[1];
+                cross_line(s, mid);
+                set_phase(s, HF_PLAN_CROSS, t);
+            } else {
+                next_raster_or_fail(s, t);
+            }
+        }
+        break;
+    case HF_PLAN_CROSS:
+        if (run_line(s, in, out)) {
+            if (s->line.have_exit) {
+                float mid[2];
+                chord_middle(&s->line, mid);
+                /* the cross chord's middle is the centre across; along, keep the first chord's */
+                float a = along(mid, s->head_m, s->axis_w);
+                s->head_m[0] += a * s->axis_w[0];
+                s->head_m[1] += a * s->axis_w[1];
+                s->have_head = true;
+                refine_line(s, s->head_m);
+                set_phase(s, HF_PLAN_REFINE, t);
+            } else if (s->have_head && s->retries_left > 0) {
+                s->retries_left--;
+                cross_line(s, s->head_m);
+            } else {
+                next_raster_or_fail(s, t);
+            }
+        }
+        break;
+    case HF_PLAN_REFINE:
+        if (run_line(s, in, out)) {
+            if (s->line.have_exit) { /* the chord through the centre: the centre along */
+                float mid[2];
+                chord_middle(&s->line, mid);
+                float a = along(mid, s->head_m, s->axis_u);
+                s->head_m[0] += a * s->axis_u[0];
+                s->head_m[1] += a * s->axis_u[1];
+            }
+            set_phase(s, HF_PLAN_APPROACH, t);
+        }
+        break;
+    case HF_PLAN_APPROACH: {
+        float tgt[3] = {s->head_m[0], s->head_m[1], in->sp_pos_m[2]};
+        if (!s->moving) {
+            s->target_m[2] = in->sp_pos_m[2];
+        }
+        tgt[2] = s->target_m[2];
+        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
+            if (head_below(s)) {
+                set_phase(s, HF_PLAN_DESCEND, t);
+            } else if (s->retries_left > 0) {
+                s->retries_left--;
+                cross_line(s, s->head_m);
+                set_phase(s, HF_PLAN_CROSS, t);
+            } else {
+                s->failure = HF_PLAN_FAIL_LOST_HEAD;
+                set_phase(s, HF_PLAN_FAILED, t);
+            }
+        }
+        break;
+    }
+    case HF_PLAN_DESCEND: {
+        float tgt[3] = {s->head_m[0], s->head_m[1], s->p.approach_height_m};
+        if (steer(s, in, tgt, s->p.climb_speed_ms, out)) {
+            if (head_below(s)) {
+                cmd_base(out, HF_REQ_LAND);
+                set_phase(s, HF_PLAN_LAND, t);
+            } else if (s->retries_left > 0) {
+                s->retries_left--;
+                s->target_m[0] = in->sp_pos_m[0];
+                s->target_m[1] = in->sp_pos_m[1];
+                s->target_m[2] = s->cruise_m;
+                set_phase(s, HF_PLAN_CLIMB, t); /* back up, then cross again around the estimate */
+                s->moving = true;
+                s->t_move_s = t;
+            } else {
+                s->failure = HF_PLAN_FAIL_LOST_HEAD;
+                set_phase(s, HF_PLAN_FAILED, t);
+            }
+        }
+        break;
+    }
+    case HF_PLAN_LAND:
+        if (in->mode == HF_MODE_LANDED || in->mode == HF_MODE_DISARMED) {
+            if (head_below(s)) {
+                set_phase(s, HF_PLAN_DONE, t);
+            } else if (s->retries_left > 0 && in->mode == HF_MODE_LANDED &&
+                       t - s->t_start_s < s->p.mission_timeout_s) {
+                s->retries_left--;
+                start_takeoff(s, in, out); /* landed beside the head: up and look again */
+            } else {
+                s->failure = HF_PLAN_FAIL_LOST_HEAD;
+                set_phase(s, HF_PLAN_FAILED, t);
+            }
+        } else if (in->mode == HF_MODE_FLYING) {
+            cmd_base(out, HF_REQ_LAND);
+        }
+        break;
+    case HF_PLAN_FAILED:
+        if (in_air(in->mode)) cmd_base(out, HF_REQ_LAND);
+        break;
+    default: break;
+    }
+
+    s->have_prev = true;
+    s->prev_t_s = in->t_s;
+    for (int i = 0; i < 2; ++i) {
+        s->prev_pos_m[i] = in->nav_pos_m[i];
+        s->prev_vel_ms[i] = in->nav_vel_ms[i];
+    }
+    out->phase = s->phase;
+    out->done = (s->phase == HF_PLAN_DONE || s->phase == HF_PLAN_FAILED) && !in_air(in->mode) &&
+                in->mode != HF_MODE_LANDING;
+}

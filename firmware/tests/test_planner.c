@@ -1,0 +1,351 @@
+/* Planner (planner.h) on synthetic observations: a toy world in this file (a floor, a flower head
+ * disc, a curved bump), the real commander (commander.c) turning the planner's commands into
+ * setpoints, a robot that follows its setpoint with a lag and holds its height above whatever
+ * its altitude filter believes is below (terrain following, second order within 3 m/s^2, switching surface 3 samples after a
+ * step, as altitude.c's step detector does), a nav estimate offset from the truth (the drift the
+ * planner must not trust), and a 24-degree-cone ToF that reads the nearer surface once it fills
+ * 30 % of the cone (the simulator's histogram-peak behaviour, docs/sensors.md). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "hf_test.h"
+#include "hoverfly/commander.h"
+#include "hoverfly/planner.h"
+
+/* ---- the toy world ------------------------------------------------------------------------ */
+typedef struct {
+    double head_x, head_y, head_r, head_top; /* head_r 0: no flower */
+    double bump_x, bump_r;                   /* a half-cylinder across the way (bump_r 0: none) */
+} world_t;
+
+static double surface(const world_t *w, double x, double y) {
+    double h = 0.0;
+    if (w->bump_r > 0.0 && fabs(x - w->bump_x) < w->bump_r)
+        h = sqrt(w->bump_r * w->bump_r - (x - w->bump_x) * (x - w->bump_x));
+    if (w->head_r > 0.0 && hypot(x - w->head_x, y - w->head_y) < w->head_r && w->head_top > h) h = w->head_top;
+    return h;
+}
+
+static unsigned long lcg = 12345u;
+static double noise(void) { /* uniform in [-1, 1] */
+    lcg = lcg * 1103515245u + 12345u;
+    return (double)((lcg >> 8) & 0xFFFFu) / 32767.5 - 1.0;
+}
+
+/* The cone's reading: rays over the 24-degree cone hit the head disc (at its own distance) or
+ * what lies below; the highest surface hit by >= 30 % of the rays wins. */
+static double cone_surface(const world_t *w, double x, double y, double height) {
+    enum { N = 37 };
+    double hs[N];
+    int k = 0;
+    for (int ring = 0; ring <= 3; ++ring)
+        for (int j = 0; j < (ring == 0 ? 1 : 12); ++j) {
+            double a = 2.0 * 3.14159265358979 * j / 12.0 + ring;
+            double tn = tan(0.2094 * ring / 3.0);
+            double h = 0.0;
+            if (w->head_r > 0.0 && height > w->head_top) {
+                double d = (height - w->head_top) * tn;
+                if (hypot(x + d * cos(a) - w->head_x, y + d * sin(a) - w->head_y) < w->head_r) h = w->head_top;
+            }
+            if (h == 0.0) h = surface(w, x + height * tn * cos(a), y + height * tn * sin(a));
+            hs[k++] = h;
+        }
+    double best = 0.0;
+    for (int i = 0; i < N; ++i) {
+        int c = 0;
+        for (int j = 0; j < N; ++j) c += hs[j] >= hs[i] - 0.01;
+        if (c >= 0.3 * N && hs[i] > best) best = hs[i];
+    }
+    return best;
+}
+
+typedef struct {
+    world_t w;
+    hf_commander_t cmd;
+    double x, y, H;         /* truth: position, height above the floor plane */
+    double believed;        /* the surface the altitude filter holds height above */
+    double seen_prev;
+    int disagree;
+    double drift_x, drift_y, drift_rate; /* nav = truth + drift (+ rate t along x) */
+    double t;
+    int side_hits;          /* ticks spent inside the head's rim below its top */
+    bool bad_command;
+} sim_t;
+
+#define DT 0.01
+
+static void sim_init(sim_t *s, const world_t *w) {
+    memset(s, 0, sizeof *s);
+    s->w = *w;
+    hf_commander_params_t cp;
+    hf_commander_params_default(&cp);
+    hf_commander_init(&s->cmd, &cp);
+    s->H = 0.01; /* the gear */
+}
+
+static void nav_of(const sim_t *s, hf_nav_t *nav, double vx, double vy, double vz) {
+    nav->pos_m[0] = (float)(s->x + s->drift_x + s->drift_rate * s->t);
+    nav->pos_m[1] = (float)(s->y + s->drift_y);
+    nav->pos_m[2] = (float)(s->H - s->believed);
+    nav->vel_ms[0] = (float)(vx + s->drift_rate);
+    nav->vel_ms[1] = (float)vy;
+    nav->vel_ms[2] = (float)vz;
+    nav->yaw_rad = 0.0f;
+}
+
+static bool finite_cmd(const hf_command_t *c) {
+    for (int i = 0; i < 3; ++i)
+        if (!isfinite(c->target_m[i])) return false;
+    for (int i = 0; i < 4; ++i)
+        if (!isfinite(c->rate[i])) return false;
+    return isfinite(c->target_yaw_rad) && c->request <= HF_REQ_OPERATOR;
+}
+
+typedef struct {
+    bool done;
+    uint8_t phase, failure;
+    double err_m;    /* touchdown to head centre, truth */
+    double t_s;
+    uint8_t mode;
+} result_t;
+
+static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
+    hf_planner_params_t pp;
+    hf_planner_params_default(&pp);
+    static hf_planner_t pl;
+    hf_planner_init(&pl, &pp, prior);
+    static hf_planner_input_t in;
+    memset(&in, 0, sizeof in);
+    hf_command_t pending;
+    memset(&pending, 0, sizeof pending);
+    bool have_pending = false;
+    double vx = 0, vy = 0, vz = 0, next_tof = 0.0, next_plan = 0.5;
+    result_t r = {0};
+    hf_nav_t nav;
+    for (int tick = 0; s->t < t_max; ++tick) {
+        s->t = tick * DT;
+        nav_of(s, &nav, vx, vy, vz);
+        hf_command_t c;
+        memset(&c, 0, sizeof c);
+        if (have_pending) {
+            c = pending;
+            have_pending = false;
+        }
+        hf_commander_update(&s->cmd, &c, &nav, (float)DT, (uint32_t)tick * 10000u + 1000u);
+        if (s->cmd.mode == HF_MODE_TAKEOFF && !s->cmd.airborne && s->cmd.sp.pos_m[2] > s->cmd.ground_z_m + 0.003f)
+            s->cmd.airborne = true; /* flight.c: thrust near the weight and the ToF sees the rise */
+        /* the robot: follows its setpoint (lag 0.15 s laterally, 0.25 s in height) */
+        bool flying = s->cmd.mode != HF_MODE_DISARMED && s->cmd.mode != HF_MODE_LANDED;
+        if (flying) {
+            double sx = (double)s->cmd.sp.pos_m[0] - s->drift_x - s->drift_rate * s->t, sy = (double)s->cmd.sp.pos_m[1] - s->drift_y;
+            vx = (sx - s->x) / 0.15;
+            vy = (sy - s->y) / 0.15;
+            /* height: critically damped (5 rad/s), acceleration within 3 m/s^2 (thrust margin) */
+            double hz = s->believed + (double)s->cmd.sp.pos_m[2];
+            double az = 25.0 * (hz - s->H) - 10.0 * vz;
+            if (az > 3.0) az = 3.0;
+            if (az < -3.0) az = -3.0;
+            vz += az * DT;
+            s->x += vx * DT;
+            s->y += vy * DT;
+            s->H += vz * DT;
+        } else {
+            vx = vy = vz = 0.0;
+        }
+        double ground = surface(&s->w, s->x, s->y);
+        if (s->H < ground + 0.01) { /* the gear stands on it */
+            s->H = ground + 0.01;
+            if (vz < 0.0) vz = 0.0;
+        }
+        /* the body's edge (2 cm) inside the head's rim while below its top: it flew into the head */
+        if (flying && s->w.head_r > 0.0) {
+            double dh = hypot(s->x - s->w.head_x, s->y - s->w.head_y);
+            if (dh > s->w.head_r && dh < s->w.head_r + 0.02 && s->H < s->w.head_top) s->side_hits++;
+        }
+        /* 30 Hz ToF */
+        if (s->t >= next_tof) {
+            next_tof += 1.0 / 30.0;
+            double range = s->H - 0.0005; /* aperture */
+            double seen = cone_surface(&s->w, s->x, s->y, range);
+            range = s->H - seen + 0.001 * noise();
+            /* the altitude filter's step detector: 3 agreeing samples move the surface */
+            if (fabs(seen - s->believed) > 0.02) {
+                if (++s->disagree >= 3) {
+                    s->believed = seen;
+                    s->disagree = 0;
+                }
+            } else {
+                s->disagree = 0;
+                s->believed = seen; /* smooth changes: followed (the filter tracks them) */
+            }
+            if (in.n_tof < HF_PLANNER_MAX_TOF) {
+                hf_planner_range_t *m = &in.tof[in.n_tof++];
+                m->t_s = (float)s->t;
+                m->range_m = (float)range;
+                m->status = (lcg & 63u) == 7u ? 0.0f : 40.0f; /* a few dropouts */
+                if (m->status == 0.0f) m->range_m = 0.0f;
+            }
+        }
+        if (s->t >= next_plan - 1e-9) {
+            next_plan += 0.5;
+            nav_of(s, &nav, vx, vy, vz);
+            in.t_s = (float)s->t;
+            for (int i = 0; i < 3; ++i) {
+                in.nav_pos_m[i] = nav.pos_m[i];
+                in.nav_vel_ms[i] = nav.vel_ms[i];
+                in.sp_pos_m[i] = s->cmd.sp.pos_m[i];
+            }
+            in.alt_z_m = nav.pos_m[2];
+            in.alt_zdot_ms = nav.vel_ms[2];
+            in.alt_valid = true;
+            in.lat_valid = true;
+            in.mode = s->cmd.mode;
+            in.airborne = s->cmd.airborne;
+            hf_planner_output_t out;
+            uint8_t before = pl.phase;
+            hf_planner_update(&pl, &in, &out);
+            in.n_tof = 0;
+            if (getenv("HF_PLANNER_TRACE") && (pl.phase != before || out.cmd.request != HF_REQ_NONE))
+                printf("    t %6.2f %-8s -> %-8s req %u mode %u sp %.3f %.3f %.3f nav %.3f %.3f truth %.3f %.3f H %.3f elev %.3f\n",
+                       s->t, hf_planner_phase_name(before), hf_planner_phase_name(pl.phase), out.cmd.request,
+                       s->cmd.mode, (double)s->cmd.sp.pos_m[0], (double)s->cmd.sp.pos_m[1], (double)s->cmd.sp.pos_m[2],
+                       (double)nav.pos_m[0], (double)nav.pos_m[1], s->x, s->y, s->H, (double)pl.elev_m);
+            if (!finite_cmd(&out.cmd)) s->bad_command = true;
+            if (out.send) {
+                pending = out.cmd;
+                have_pending = true;
+            }
+            if (out.done) {
+                r.done = true;
+                break;
+            }
+        }
+    }
+    r.phase = pl.phase;
+    r.failure = pl.failure;
+    r.err_m = hypot(s->x - s->w.head_x, s->y - s->w.head_y);
+    r.t_s = s->t;
+    r.mode = s->cmd.mode;
+    return r;
+}
+
+static world_t course(void) {
+    world_t w = {.head_x = 0.95, .head_y = 0.06, .head_r = 0.04, .head_top = 0.20, .bump_x = 0.35, .bump_r = 0.06};
+    return w;
+}
+
+/* Prior 8 cm off the head and a nav estimate 5 cm off the truth: the planner lands on the head.
+ * Bound 1.0 cm: in this world the chord ends are found to a ToF sample (2 mm at 6 cm/s), the
+ * cone bias cancels between entry and exit, and the robot's lag is symmetric; the drift here is
+ * a constant offset the planner works inside of, so anything near the prior+drift (8-13 cm) means
+ * it trusted the prior or the estimate. */
+static void test_lands_on_head_despite_prior_and_drift(void) {
+    world_t w = course();
+    sim_t s;
+    sim_init(&s, &w);
+    s.drift_x = 0.03;
+    s.drift_y = -0.04;
+    hf_flower_prior_t prior = {{0.95f - 0.05f, 0.06f + 0.06f, 0.20f}, 0.05f, 0.04f};
+    result_t r = fly(&s, &prior, 120.0);
+    CHECK(r.done);
+    CHECK_EQ(r.phase, HF_PLAN_DONE);
+    CHECK_EQ(r.mode, HF_MODE_LANDED);
+    CHECK(r.err_m < 0.010);
+    CHECK(!s.bad_command);
+    /* cruise above the head: never beside it below its top (the toy has no side contact) */
+    CHECK_EQ(s.side_hits, 0);
+    printf("  landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
+}
+
+/* A drifting estimate (2 mm/s along x, all mission long; the paper quotes ~5 mm/s for its
+ * robot, hover_5cm on the twin drifts less) still lands on the head: bound 2 cm, the drift
+ * accumulated from the refine chord to touchdown (~6 s, 1.2 cm) plus the 4 mm of the fixed case. */
+static void test_drifting_estimate(void) {
+    world_t w = course();
+    sim_t s;
+    sim_init(&s, &w);
+    s.drift_rate = 0.002;
+    hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
+    result_t r = fly(&s, &prior, 120.0);
+    CHECK(r.done);
+    CHECK_EQ(r.phase, HF_PLAN_DONE);
+    CHECK(r.err_m < 0.020);
+    printf("  drifting estimate: landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
+}
+
+/* No flower where the prior says: the planner searches the whole region (and its retries), gives
+ * up with head_not_found and lands; every command finite. */
+static void test_no_flower_gives_up(void) {
+    world_t w = course();
+    w.head_r = 0.0;
+    sim_t s;
+    sim_init(&s, &w);
+    hf_flower_prior_t prior = {{0.95f, 0.06f, 0.20f}, 0.03f, 0.04f};
+    result_t r = fly(&s, &prior, 300.0);
+    CHECK(r.done);
+    CHECK_EQ(r.phase, HF_PLAN_FAILED);
+    CHECK(r.failure == HF_PLAN_FAIL_NOT_FOUND || r.failure == HF_PLAN_FAIL_TIMEOUT);
+    CHECK_EQ(r.mode, HF_MODE_LANDED);
+    CHECK(!s.bad_command);
+}
+
+/* Surface tracking alone: a step up of 15 cm, a lone outlier, a step back down. */
+static void test_surface_steps(void) {
+    hf_planner_params_t pp;
+    hf_planner_params_default(&pp);
+    hf_flower_prior_t prior = {{1.0f, 0.0f, 0.15f}, 0.05f, 0.04f};
+    hf_planner_t pl;
+    hf_planner_init(&pl, &pp, &prior);
+    static hf_planner_input_t in;
+    memset(&in, 0, sizeof in);
+    const float ranges[] = {0.30f, 0.301f, 0.302f, 0.15f, 0.151f, 0.152f, 0.40f, 0.152f, 0.153f, 0.30f, 0.301f};
+    in.n_tof = sizeof ranges / sizeof ranges[0];
+    for (uint32_t k = 0; k < in.n_tof; ++k) {
+        in.tof[k].t_s = 0.033f * (float)k;
+        in.tof[k].range_m = ranges[k];
+        in.tof[k].status = 40.0f;
+    }
+    in.t_s = 0.5f;
+    in.mode = HF_MODE_DISARMED;
+    hf_planner_output_t out;
+    hf_planner_update(&pl, &in, &out);
+    /* up 0.302 -> 0.150, down 0.153 -> 0.300 (0.40: an outlier): 0.005 from the levels; the jumps
+     * are measured against the range predicted from its rate (1 mm per sample here), which moves
+     * each by at most a sample's worth: 3 mm */
+    CHECK_NEAR(pl.elev_m, 0.005, 0.003);
+    CHECK_EQ(pl.steps, 2u);
+    CHECK_EQ(out.cmd.request, HF_REQ_TAKEOFF); /* on the ground, idle: take off */
+}
+
+/* Non-finite estimates: no command carries a NaN; in flight the planner asks for a hold. */
+static void test_nonfinite_input(void) {
+    hf_planner_params_t pp;
+    hf_planner_params_default(&pp);
+    hf_flower_prior_t prior = {{1.0f, 0.0f, 0.15f}, 0.05f, 0.04f};
+    hf_planner_t pl;
+    hf_planner_init(&pl, &pp, &prior);
+    static hf_planner_input_t in;
+    memset(&in, 0, sizeof in);
+    in.mode = HF_MODE_FLYING;
+    in.t_s = 1.0f;
+    in.nav_pos_m[0] = NAN;
+    hf_planner_output_t out;
+    hf_planner_update(&pl, &in, &out);
+    CHECK(finite_cmd(&out.cmd));
+    CHECK_EQ(out.cmd.request, HF_REQ_HOLD);
+    in.n_tof = 1000u; /* more than the buffer: read only HF_PLANNER_MAX_TOF */
+    in.nav_pos_m[0] = 0.0f;
+    in.t_s = 1.5f;
+    hf_planner_update(&pl, &in, &out);
+    CHECK(finite_cmd(&out.cmd));
+}
+
+int main(void) {
+    RUN_TEST(test_surface_steps);
+    RUN_TEST(test_nonfinite_input);
+    RUN_TEST(test_lands_on_head_despite_prior_and_drift);
+    RUN_TEST(test_drifting_estimate);
+    RUN_TEST(test_no_flower_gives_up);
+    return hf_test_finish();
+}
