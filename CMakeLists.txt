@@ -69,6 +69,13 @@ if(HOVERFLY_BUILD_PYTHON)
     $<$<CXX_COMPILER_ID:GNU,Clang,AppleClang>:-Wall -Wextra -ffp-contract=off -fno-math-errno>)
   install(TARGETS _core LIBRARY DESTINATION hoverfly)
 
+  # the onboard planner (firmware/src/plan), its own small module
+  nanobind_add_module(_planner NB_STATIC python/hoverfly/_planner.cpp)
+  target_link_libraries(_planner PRIVATE hoverfly_fw)
+  target_compile_options(_planner PRIVATE
+    $<$<CXX_COMPILER_ID:GNU,Clang,AppleClang>:-Wall -Wextra -ffp-contract=off -fno-math-errno>)
+  install(TARGETS _planner LIBRARY DESTINATION hoverfly)
+
   if(HOVERFLY_BUILD_SIM)
     nanobind_add_module(_sim NB_STATIC python/hoverfly/_sim.cpp)
     target_link_libraries(_sim PRIVATE hoverfly_sim hoverfly_host hoverfly_fw)

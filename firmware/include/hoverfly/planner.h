@@ -16,14 +16,18 @@
  * drifts): the planner follows the surface elevation under the robot from the ToF steps. The
  * robot's own height changes slowly (a few mm between 30 Hz samples) while flying over an edge
  * makes the range jump by the step (the histogram-peak sensor switches surface once the nearer
- * one fills ~30 % of the cone); a jump of more than step_m, confirmed by the next sample, moves the
- * tracked elevation by minus the jump. A sample is "head" when the elevation is above the lowest
- * one of the current line by head_level_fraction of the prior's head height. The entry and exit
- * points of the head on a line (nav position at the sample times, Hermite-interpolated between
- * updates) give a chord whose middle is the head centre along that line — the cone's edge bias is
- * the same at entry and exit, so it cancels in the middle. Two crossed chords give the centre in
- * the nav frame, the frame the robot then flies in, so the estimate's drift only matters from the
- * last chord to touchdown (a few seconds).
+ * one fills ~30 % of the cone); a jump of more than step_m against the range predicted from its
+ * rate, confirmed by the next sample, moves the tracked elevation by minus the jump. The surface
+ * is "head" when the elevation is above the lowest one of the current line by head_level_fraction
+ * of the prior's head height. Each line is flown out and back: the points where the head begins
+ * going out and coming back (nav position at the sample times, Hermite-interpolated between
+ * updates) are the chord's two ends, and its middle is the head centre along the line. Only
+ * entries are used: once over the head the flight software's terrain following climbs, and from
+ * the higher point of view the head may fill less than 30 % of the cone (the reading flickers to
+ * the floor), so where the head ENDS going out is not trustworthy; where it begins is, from
+ * either side at the same height, and the cone's bias is the same at both ends, so it cancels in
+ * the middle. Two crossed chords give the centre in the nav frame, the frame the robot then flies
+ * in, so the estimate's drift only matters from the last chord to touchdown (a few seconds).
  *
  * Environment assumptions (documented in docs/planner.md): the nav frame at take-off is the
  * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
@@ -130,8 +134,11 @@ typedef struct {
     float dir[2];                 /* unit direction of travel */
     float start_m[2];             /* nav frame */
     float length_m;
-    bool have_entry, have_exit, in_head;
-    float entry_m[2], exit_m[2];  /* nav positions of the chord ends */
+    uint8_t leg;                  /* 0: along dir, 1: back along -dir */
+    bool in_head;                 /* the surface below is the head (this leg) */
+    bool have_entry, have_back_entry, have_chord;
+    float entry_m[2];             /* nav position where the head began, going out */
+    float back_entry_m[2];        /* ... and coming back: the chord's far end */
     float chord_m;
     float min_elev_m;             /* lowest surface elevation seen on this line */
 } hf_plan_line_t;

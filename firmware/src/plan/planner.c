@@ -6,8 +6,8 @@
 #include "hoverfly/hf_math.h"
 
 void hf_planner_params_default(hf_planner_params_t *p) {
-    p->cruise_clearance_m = 0.08f;    /* ~3 body heights over the head: the cone (24 deg) sees 3.4 cm */
-    p->max_obstacle_height_m = 0.15f; /* environment assumption; raise it for taller courses */
+    p->cruise_clearance_m = 0.05f;    /* the feet ~4 cm above the tallest obstacle */
+    p->max_obstacle_height_m = 0.26f; /* environment assumption: the courses' tallest plant, 25 cm */
     p->approach_height_m = 0.05f;     /* the paper's hover height, then LAND */
     p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
@@ -120,33 +120,30 @@ static float along(const float p[2], const float o[2], const float d[2]) {
     return (p[0] - o[0]) * d[0] + (p[1] - o[1]) * d[1];
 }
 
-/* The head state of the line changed at a confirmed step at time t (first sample on the new
- * surface): record chord ends. */
+/* The surface below changed at a confirmed step at time t (the first sample on the new surface):
+ * note where the head begins on this leg. */
 static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t) {
     hf_plan_line_t *l = &s->line;
-    if (!s->line_active || l->have_exit) return;
+    if (!s->line_active || l->have_chord) return;
     if (s->elev_m < l->min_elev_m) l->min_elev_m = s->elev_m;
     bool head = s->elev_m - l->min_elev_m > s->p.head_level_fraction * head_height(s);
     if (head && !l->in_head) {
-        nav_at(s, in, t, l->entry_m);
-        l->have_entry = true;
-        l->in_head = true;
-    } else if (!head && l->in_head) {
-        l->in_head = false;
-        if (l->have_entry) {
-            nav_at(s, in, t, l->exit_m);
-            float dx = l->exit_m[0] - l->entry_m[0], dy = l->exit_m[1] - l->entry_m[1];
+        if (l->leg == 0 && !l->have_entry) {
+            nav_at(s, in, t, l->entry_m);
+            l->have_entry = true;
+        } else if (l->leg == 1 && !l->have_back_entry) {
+            nav_at(s, in, t, l->back_entry_m);
+            l->have_back_entry = true;
+            float dx = l->back_entry_m[0] - l->entry_m[0], dy = l->back_entry_m[1] - l->entry_m[1];
             float len = hf_sqrtf(dx * dx + dy * dy);
-            float r = s->prior.head_radius_m;
-            if (len >= s->p.min_chord_m && len <= s->p.max_chord_radii * r) {
-                l->have_exit = true;
-                l->chord_m = len;
+            l->chord_m = len;
+            if (len >= s->p.min_chord_m && len <= s->p.max_chord_radii * s->prior.head_radius_m) {
+                l->have_chord = true;
                 s->chords++;
-            } else {
-                l->have_entry = false; /* not the head: keep looking on this line */
             }
         }
     }
+    l->in_head = head;
 }
 
 /* ---- surface tracking --------------------------------------------------------------------- */
@@ -310,41 +307,59 @@ static void next_raster_or_fail(hf_planner_t *s, float t) {
     set_phase(s, HF_PLAN_SEARCH, t);
 }
 
-/* Run the current line: fly to its start, then along it at scan speed until its end or until a
- * chord is complete (plus a margin). Returns true when the line is over. */
+/* Run the current line: fly to its start, then out along it at scan speed until its end, or
+ * until 2 head radii + margin past where the head began; then back until the head begins again
+ * (the chord's far end) or the line's start. Returns true when the line is over. */
 static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out) {
     hf_plan_line_t *l = &s->line;
+    float v = s->p.scan_speed_ms;
     if (!s->line_active) {
         float tgt[3] = {l->start_m[0], l->start_m[1], in->sp_pos_m[2]};
         if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
             s->line_active = true;
+            l->leg = 0;
             l->min_elev_m = s->elev_m;
             l->in_head = false;
-            l->have_entry = false;
-            cmd_rates(out, l->dir[0] * s->p.scan_speed_ms, l->dir[1] * s->p.scan_speed_ms, 0.0f);
+            l->have_entry = l->have_back_entry = l->have_chord = false;
+            cmd_rates(out, l->dir[0] * v, l->dir[1] * v, 0.0f);
         }
         return false;
     }
     float sp[2] = {in->sp_pos_m[0], in->sp_pos_m[1]};
     float progress = along(sp, l->start_m, l->dir);
-    bool past_chord = false;
-    if (l->have_exit) {
-        float e[2] = {in->nav_pos_m[0], in->nav_pos_m[1]};
-        past_chord = along(e, l->exit_m, l->dir) > s->p.cross_margin_m;
+    if (l->leg == 0) {
+        bool past = l->have_entry &&
+                    progress >= along(l->entry_m, l->start_m, l->dir) + 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
+        if (progress >= l->length_m || past) {
+            if (!l->have_entry) { /* nothing on this line */
+                cmd_base(out, HF_REQ_HOLD);
+                s->line_active = false;
+                s->floor_elev_m = l->min_elev_m;
+                return true;
+            }
+            l->leg = 1;
+            l->in_head = s->elev_m - l->min_elev_m > s->p.head_level_fraction * head_height(s);
+            cmd_rates(out, -l->dir[0] * v, -l->dir[1] * v, 0.0f);
+            return false;
+        }
+        cmd_rates(out, l->dir[0] * v, l->dir[1] * v, 0.0f);
+        return false;
     }
-    if (progress >= l->length_m || past_chord) {
+    /* back: until the head begins again (+ a sample period), or back before the entry point */
+    bool back_before_entry = progress < along(l->entry_m, l->start_m, l->dir) - s->p.cross_margin_m;
+    if (l->have_back_entry || back_before_entry || progress <= 0.0f) {
         cmd_base(out, HF_REQ_HOLD);
         s->line_active = false;
         s->floor_elev_m = l->min_elev_m;
         return true;
     }
-    cmd_rates(out, l->dir[0] * s->p.scan_speed_ms, l->dir[1] * s->p.scan_speed_ms, 0.0f);
+    cmd_rates(out, -l->dir[0] * v, -l->dir[1] * v, 0.0f);
     return false;
 }
 
 static void chord_middle(const hf_plan_line_t *l, float mid[2]) {
-    mid[0] = 0.5f * (l->entry_m[0] + l->exit_m[0]);
-    mid[1] = 0.5f * (l->entry_m[1] + l->exit_m[1]);
+    mid[0] = 0.5f * (l->entry_m[0] + l->back_entry_m[0]);
+    mid[1] = 0.5f * (l->entry_m[1] + l->back_entry_m[1]);
 }
 
 /* Shift everything stored in the nav frame (the flight software resets the lateral origin to
@@ -471,7 +486,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
     }
     case HF_PLAN_SEARCH:
         if (run_line(s, in, out)) {
-            if (s->line.have_exit) {
+            if (s->line.have_chord) {
                 float mid[2];
                 chord_middle(&s->line, mid);
                 s->head_m[0] = mid[0];
@@ -485,7 +500,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         break;
     case HF_PLAN_CROSS:
         if (run_line(s, in, out)) {
-            if (s->line.have_exit) {
+            if (s->line.have_chord) {
                 float mid[2];
                 chord_middle(&s->line, mid);
                 /* the cross chord's middle is the centre across; along, keep the first chord's */
@@ -505,7 +520,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         break;
     case HF_PLAN_REFINE:
         if (run_line(s, in, out)) {
-            if (s->line.have_exit) { /* the chord through the centre: the centre along */
+            if (s->line.have_chord) { /* the chord through the centre: the centre along */
                 float mid[2];
                 chord_middle(&s->line, mid);
                 float a = along(mid, s->head_m, s->axis_u);
@@ -521,18 +536,9 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
             s->target_m[2] = in->sp_pos_m[2];
         }
         tgt[2] = s->target_m[2];
-        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
-            if (head_below(s)) {
-                set_phase(s, HF_PLAN_DESCEND, t);
-            } else if (s->retries_left > 0) {
-                s->retries_left--;
-                cross_line(s, s->head_m);
-                set_phase(s, HF_PLAN_CROSS, t);
-            } else {
-                s->failure = HF_PLAN_FAIL_LOST_HEAD;
-                set_phase(s, HF_PLAN_FAILED, t);
-            }
-        }
+        /* no check here: from cruise height the head may fill less than 30 % of the cone; it is
+         * checked at approach height, where it fills all of it */
+        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) set_phase(s, HF_PLAN_DESCEND, t);
         break;
     }
     case HF_PLAN_DESCEND: {
