@@ -7,10 +7,18 @@
  * (hf_flower_prior_t: head centre, 1-sigma horizontal uncertainty, head radius). There is no
  * field for the simulator's truth; the output is one hf_command_t for the commander.
  *
- *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (goto the search start) -> SEARCH (raster lines
- *   across the prior region) -> CROSS (a line across the first chord found) -> REFINE (a line
- *   along the first axis through the cross chord's middle) -> APPROACH (goto the head centre at
- *   cruise, then down to approach height) -> LAND -> DONE       (FAILED: gave up, landing)
+ *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (to the search start) -> SEARCH (raster lines
+ *   along u, the way in, across the prior region) -> CROSS (a line along w through the first
+ *   chord's middle) -> REFINE (along u through the centre) -> RECROSS (along w again) -> APPROACH
+ *   (over the predicted centre at cruise) -> DESCEND (to approach height, the head checked
+ *   below) -> LAND -> DONE       (FAILED: gave up, landing where it is)
+ *
+ * Drift: the lateral estimate drifts at a nearly constant rate proportional to the height (on
+ * the twin ~4 mm/s at 0.31 m, ~1.5 mm/s at 0.10 m: a derotation rate error times the height).
+ * Each chord fixes the head's coordinate along its line at a known value of the height-time
+ * integral A = int alt_z dt; two fixes on the same axis (SEARCH/REFINE along u, CROSS/RECROSS
+ * along w) give that axis' drift per metre-second, and the head is predicted forward in the nav
+ * frame from the latest fix as A grows, through the approach and the descent.
  *
  * Finding the head relative to what the ToF sees, not the prior alone (the lateral estimate
  * drifts): the planner follows the surface elevation under the robot from the ToF steps. The
@@ -57,11 +65,12 @@ typedef enum {
     HF_PLAN_SEARCH = 4,
     HF_PLAN_CROSS = 5,
     HF_PLAN_REFINE = 6,
-    HF_PLAN_APPROACH = 7,
-    HF_PLAN_DESCEND = 8,
-    HF_PLAN_LAND = 9,
-    HF_PLAN_DONE = 10,
-    HF_PLAN_FAILED = 11,
+    HF_PLAN_RECROSS = 7,
+    HF_PLAN_APPROACH = 8,
+    HF_PLAN_DESCEND = 9,
+    HF_PLAN_LAND = 10,
+    HF_PLAN_DONE = 11,
+    HF_PLAN_FAILED = 12,
 } hf_plan_phase_t;
 
 typedef enum {
@@ -139,9 +148,15 @@ typedef struct {
     bool have_entry, have_back_entry, have_chord;
     float entry_m[2];             /* nav position where the head began, going out */
     float back_entry_m[2];        /* ... and coming back: the chord's far end */
+    float entry_at_ms, back_entry_at_ms; /* the height-time integral at the two */
     float chord_m;
     float min_elev_m;             /* lowest surface elevation seen on this line */
 } hf_plan_line_t;
+
+typedef struct {
+    float coord_m;                /* the head centre's coordinate along one axis (from the prior) */
+    float at_ms;                  /* the height-time integral when it was seen there */
+} hf_plan_fix_t;
 
 typedef struct {
     hf_planner_params_t p;
@@ -163,7 +178,13 @@ typedef struct {
     bool moving, settling;
     float t_move_s, t_settle_s;
     bool have_head;               /* head_m holds a crossed-chord estimate */
-    float head_m[2];              /* estimated head centre (nav frame) */
+    float head_m[2];              /* predicted head centre now (nav frame) */
+    float ht_ms;                  /* height-time integral A = int alt_z dt (m s), at the last update */
+    float prev_alt_z_m;
+    hf_plan_fix_t fix_u[2], fix_w[2]; /* first and latest fix on each axis */
+    uint8_t n_fix_u, n_fix_w;
+    float w_guess_m;              /* across, from the first chord's middle, before a w fix */
+    float drift_u, drift_w;       /* nav drift per unit height-time (m / (m s) = 1/s) */
     float floor_elev_m;           /* the floor's elevation at the last line */
     uint32_t takeoffs;
     /* surface tracking from the ToF */

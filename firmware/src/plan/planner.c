@@ -12,7 +12,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
-    p->search_sigmas = 2.5f;
+    p->search_sigmas = 2.0f;          /* +-10 cm for the 5 cm prior: the courses' uniform +-10 cm */
     p->search_min_half_m = 0.05f;
     p->line_spacing_radii = 1.6f;     /* every centre within 0.8 R of a line: chords >= 1.2 R */
     p->cross_margin_m = 0.03f;
@@ -34,8 +34,9 @@ void hf_planner_params_default(hf_planner_params_t *p) {
 }
 
 const char *hf_planner_phase_name(uint8_t phase) {
-    static const char *const names[] = {"idle", "takeoff", "climb", "transit", "search", "cross",
-                                        "refine", "approach", "descend", "land", "done", "failed"};
+    static const char *const names[] = {"idle",    "takeoff",  "climb",   "transit", "search",
+                                        "cross",   "refine",   "recross", "approach", "descend",
+                                        "land",    "done",     "failed"};
     return phase < sizeof names / sizeof names[0] ? names[phase] : "?";
 }
 
@@ -101,6 +102,12 @@ static void nav_at(const hf_planner_t *s, const hf_planner_input_t *in, float t,
                 h11 * h * in->nav_vel_ms[i];
 }
 
+/* The height-time integral at sample time t (inside the interval since the last update). */
+static float ht_at(const hf_planner_t *s, float t) {
+    float dt = s->have_prev ? hf_clampf(t - s->prev_t_s, 0.0f, 1.0f) : 0.0f;
+    return s->ht_ms + s->prev_alt_z_m * dt;
+}
+
 /* ---- lines -------------------------------------------------------------------------------- */
 /* A line from centre c (nav frame) along unit d, half-length half, run in direction d. */
 static void line_start(hf_planner_t *s, uint8_t kind, const float c[2], const float d[2], float half) {
@@ -120,19 +127,29 @@ static float along(const float p[2], const float o[2], const float d[2]) {
     return (p[0] - o[0]) * d[0] + (p[1] - o[1]) * d[1];
 }
 
+/* A surface this far above the floor is the head: within head_level_fraction of the prior's head
+ * height either way (plus 2 cm for the head's tilt and the +-1 cm of its height). A plant's top
+ * or a leaf well above the head is not the head. */
+static bool is_head_level(const hf_planner_t *s, float rel_m) {
+    float h = head_height(s), f = s->p.head_level_fraction;
+    return rel_m > f * h && rel_m < (2.0f - f) * h + 0.02f;
+}
+
 /* The surface below changed at a confirmed step at time t (the first sample on the new surface):
  * note where the head begins on this leg. */
 static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t) {
     hf_plan_line_t *l = &s->line;
     if (!s->line_active || l->have_chord) return;
     if (s->elev_m < l->min_elev_m) l->min_elev_m = s->elev_m;
-    bool head = s->elev_m - l->min_elev_m > s->p.head_level_fraction * head_height(s);
+    bool head = is_head_level(s, s->elev_m - l->min_elev_m);
     if (head && !l->in_head) {
         if (l->leg == 0 && !l->have_entry) {
             nav_at(s, in, t, l->entry_m);
+            l->entry_at_ms = ht_at(s, t);
             l->have_entry = true;
         } else if (l->leg == 1 && !l->have_back_entry) {
             nav_at(s, in, t, l->back_entry_m);
+            l->back_entry_at_ms = ht_at(s, t);
             l->have_back_entry = true;
             float dx = l->back_entry_m[0] - l->entry_m[0], dy = l->back_entry_m[1] - l->entry_m[1];
             float len = hf_sqrtf(dx * dx + dy * dy);
@@ -212,9 +229,7 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
     s->last_range_t_s = t;
 }
 
-static bool head_below(const hf_planner_t *s) {
-    return s->elev_m - s->floor_elev_m > s->p.head_level_fraction * head_height(s);
-}
+static bool head_below(const hf_planner_t *s) { return is_head_level(s, s->elev_m - s->floor_elev_m); }
 
 /* ---- steering ----------------------------------------------------------------------------- */
 /* Move the setpoint toward target with operator rates (re-sent each update: the link watchdog
@@ -283,14 +298,6 @@ static float chord_half(const hf_planner_t *s) {
     return 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
 }
 
-static void cross_line(hf_planner_t *s, const float centre[2]) {
-    line_start(s, HF_PLAN_CROSS, centre, s->axis_w, chord_half(s));
-}
-
-static void refine_line(hf_planner_t *s, const float centre[2]) {
-    line_start(s, HF_PLAN_REFINE, centre, s->axis_u, chord_half(s));
-}
-
 static void next_raster_or_fail(hf_planner_t *s, float t) {
     s->raster_index++;
     if (s->raster_index >= s->raster_lines) {
@@ -338,7 +345,7 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
                 return true;
             }
             l->leg = 1;
-            l->in_head = s->elev_m - l->min_elev_m > s->p.head_level_fraction * head_height(s);
+            l->in_head = is_head_level(s, s->elev_m - l->min_elev_m);
             cmd_rates(out, -l->dir[0] * v, -l->dir[1] * v, 0.0f);
             return false;
         }
@@ -362,8 +369,51 @@ static void chord_middle(const hf_plan_line_t *l, float mid[2]) {
     mid[1] = 0.5f * (l->entry_m[1] + l->back_entry_m[1]);
 }
 
+/* ---- the head estimate: fixes along u and w, drift per height-time ------------------------ */
+static float rel_along(const hf_planner_t *s, const float p[2], const float axis[2]) {
+    return (p[0] - s->prior.pos_m[0]) * axis[0] + (p[1] - s->prior.pos_m[1]) * axis[1];
+}
+
+static void add_fix(hf_plan_fix_t fix[2], uint8_t *n, float *drift, float coord, float at) {
+    hf_plan_fix_t f = {coord, at};
+    if (*n == 0u) fix[0] = f;
+    fix[1] = f;
+    if (*n < 2u) (*n)++;
+    float da = fix[1].at_ms - fix[0].at_ms;
+    if (*n >= 2u && da > 0.3f) /* 0.3 m s: ~1 s at cruise, enough to see a mm/s drift */
+        *drift = hf_clampf((fix[1].coord_m - fix[0].coord_m) / da, -0.05f, 0.05f);
+}
+
+/* The chord of the line just flown fixes the head along the line's axis. */
+static void take_fix(hf_planner_t *s) {
+    const hf_plan_line_t *l = &s->line;
+    float mid[2];
+    chord_middle(l, mid);
+    float at = 0.5f * (l->entry_at_ms + l->back_entry_at_ms);
+    if (l->kind == HF_PLAN_CROSS || l->kind == HF_PLAN_RECROSS) {
+        add_fix(s->fix_w, &s->n_fix_w, &s->drift_w, rel_along(s, mid, s->axis_w), at);
+    } else {
+        add_fix(s->fix_u, &s->n_fix_u, &s->drift_u, rel_along(s, mid, s->axis_u), at);
+        if (s->n_fix_w == 0u) s->w_guess_m = rel_along(s, mid, s->axis_w);
+    }
+}
+
+/* The head centre predicted now (nav frame) from the latest fixes and the drift rates. */
+static void predict_head(hf_planner_t *s) {
+    if (s->n_fix_u == 0u) return;
+    float u = s->fix_u[1].coord_m + s->drift_u * (s->ht_ms - s->fix_u[1].at_ms);
+    float w = s->n_fix_w ? s->fix_w[1].coord_m + s->drift_w * (s->ht_ms - s->fix_w[1].at_ms) : s->w_guess_m;
+    for (int i = 0; i < 2; ++i) s->head_m[i] = s->prior.pos_m[i] + u * s->axis_u[i] + w * s->axis_w[i];
+}
+
+static void head_line(hf_planner_t *s, uint8_t kind) {
+    predict_head(s);
+    const float *axis = (kind == HF_PLAN_CROSS || kind == HF_PLAN_RECROSS) ? s->axis_w : s->axis_u;
+    line_start(s, kind, s->head_m, axis, chord_half(s));
+}
+
 /* Shift everything stored in the nav frame (the flight software resets the lateral origin to
- * the robot's position at each take-off). */
+ * the robot's position at each take-off); fixes are relative to the prior and move with it. */
 static void shift_frame(hf_planner_t *s, float dx, float dy) {
     s->prior.pos_m[0] -= dx;
     s->prior.pos_m[1] -= dy;
@@ -393,8 +443,9 @@ void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flo
     s->line_spacing_m = p->line_spacing_radii * r;
     s->step_m = p->step_fraction * prior->pos_m[2];
     if (s->step_m < p->step_m) s->step_m = p->step_m;
-    /* lines at offsets 0, +-1, +-2 ... spacing, covering +-search_half */
-    int32_t per_side = (int32_t)(s->search_half_m / s->line_spacing_m) + 1;
+    /* lines at offsets 0, +-1, +-2 ... spacing: every centre within search_half - r of the prior
+     * is within half a spacing of a line */
+    int32_t per_side = (int32_t)((s->search_half_m - r) / s->line_spacing_m + 0.5f);
     s->raster_lines = 2 * per_side + 1;
     s->retries_left = (int32_t)p->retries;
     s->axis_u[0] = 1.0f;
@@ -460,8 +511,8 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         }
         if (steer(s, in, s->target_m, s->p.climb_speed_ms, out)) {
             if (s->have_head) { /* a re-take-off after landing beside the head: look again there */
-                cross_line(s, s->head_m);
-                set_phase(s, HF_PLAN_CROSS, t);
+                head_line(s, HF_PLAN_RECROSS);
+                set_phase(s, HF_PLAN_RECROSS, t);
             } else {
                 set_phase(s, HF_PLAN_TRANSIT, t);
             }
@@ -487,11 +538,8 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
     case HF_PLAN_SEARCH:
         if (run_line(s, in, out)) {
             if (s->line.have_chord) {
-                float mid[2];
-                chord_middle(&s->line, mid);
-                s->head_m[0] = mid[0];
-                s->head_m[1] = mid[1];
-                cross_line(s, mid);
+                take_fix(s);
+                head_line(s, HF_PLAN_CROSS);
                 set_phase(s, HF_PLAN_CROSS, t);
             } else {
                 next_raster_or_fail(s, t);
@@ -501,18 +549,13 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
     case HF_PLAN_CROSS:
         if (run_line(s, in, out)) {
             if (s->line.have_chord) {
-                float mid[2];
-                chord_middle(&s->line, mid);
-                /* the cross chord's middle is the centre across; along, keep the first chord's */
-                float a = along(mid, s->head_m, s->axis_w);
-                s->head_m[0] += a * s->axis_w[0];
-                s->head_m[1] += a * s->axis_w[1];
+                take_fix(s);
                 s->have_head = true;
-                refine_line(s, s->head_m);
+                head_line(s, HF_PLAN_REFINE);
                 set_phase(s, HF_PLAN_REFINE, t);
-            } else if (s->have_head && s->retries_left > 0) {
+            } else if (s->retries_left > 0) {
                 s->retries_left--;
-                cross_line(s, s->head_m);
+                head_line(s, HF_PLAN_CROSS);
             } else {
                 next_raster_or_fail(s, t);
             }
@@ -520,28 +563,29 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         break;
     case HF_PLAN_REFINE:
         if (run_line(s, in, out)) {
-            if (s->line.have_chord) { /* the chord through the centre: the centre along */
-                float mid[2];
-                chord_middle(&s->line, mid);
-                float a = along(mid, s->head_m, s->axis_u);
-                s->head_m[0] += a * s->axis_u[0];
-                s->head_m[1] += a * s->axis_u[1];
-            }
+            if (s->line.have_chord) take_fix(s);
+            head_line(s, HF_PLAN_RECROSS);
+            set_phase(s, HF_PLAN_RECROSS, t);
+        }
+        break;
+    case HF_PLAN_RECROSS:
+        if (run_line(s, in, out)) {
+            if (s->line.have_chord) take_fix(s);
             set_phase(s, HF_PLAN_APPROACH, t);
         }
         break;
     case HF_PLAN_APPROACH: {
-        float tgt[3] = {s->head_m[0], s->head_m[1], in->sp_pos_m[2]};
-        if (!s->moving) {
-            s->target_m[2] = in->sp_pos_m[2];
-        }
+        /* over the predicted centre at the height it is at; no check here: from cruise height the
+         * head may fill less than 30 % of the cone; it is checked at approach height */
+        predict_head(s);
+        float tgt[3] = {s->head_m[0], s->head_m[1], s->cruise_m};
+        if (!s->moving) s->target_m[2] = in->sp_pos_m[2];
         tgt[2] = s->target_m[2];
-        /* no check here: from cruise height the head may fill less than 30 % of the cone; it is
-         * checked at approach height, where it fills all of it */
         if (steer(s, in, tgt, s->p.transit_speed_ms, out)) set_phase(s, HF_PLAN_DESCEND, t);
         break;
     }
     case HF_PLAN_DESCEND: {
+        predict_head(s);
         float tgt[3] = {s->head_m[0], s->head_m[1], s->p.approach_height_m};
         if (steer(s, in, tgt, s->p.climb_speed_ms, out)) {
             if (head_below(s)) {
@@ -584,6 +628,11 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
     default: break;
     }
 
+    if (s->have_prev && in_air(in->mode)) {
+        float dt = hf_clampf(in->t_s - s->prev_t_s, 0.0f, 1.0f);
+        s->ht_ms += 0.5f * (s->prev_alt_z_m + in->alt_z_m) * dt;
+    }
+    s->prev_alt_z_m = hf_isfinitef(in->alt_z_m) ? hf_clampf(in->alt_z_m, 0.0f, 3.0f) : s->prev_alt_z_m;
     s->have_prev = true;
     s->prev_t_s = in->t_s;
     for (int i = 0; i < 2; ++i) {
