@@ -250,7 +250,7 @@ static void test_lands_on_head_despite_prior_and_drift(void) {
     result_t r = fly(&s, &prior, 120.0);
     CHECK(r.done);
     CHECK_EQ(r.phase, HF_PLAN_DONE);
-    CHECK_EQ(r.mode, HF_MODE_LANDED);
+    CHECK(r.mode == HF_MODE_DISARMED || r.mode == HF_MODE_LANDED); /* cut at touchdown, or landed */
     CHECK(r.err_m < 0.010);
     CHECK(!s.bad_command);
     /* cruise above the head: never beside it below its top (the toy has no side contact) */
@@ -308,6 +308,8 @@ static void test_surface_steps(void) {
     }
     in.t_s = 0.5f;
     in.mode = HF_MODE_DISARMED;
+    in.alt_valid = true; /* resting on the gear: the take-off waits for this */
+    in.alt_z_m = 0.012f;
     hf_planner_output_t out;
     hf_planner_update(&pl, &in, &out);
     /* up 0.302 -> 0.150, down 0.153 -> 0.300 (0.40: an outlier): 0.005 from the levels; the jumps

@@ -35,7 +35,8 @@ struct ParamField {
 
 #define PF(n) {#n, offsetof(hf_planner_params_t, n)}
 const ParamField kParams[] = {
-    PF(cruise_clearance_m), PF(max_obstacle_height_m), PF(approach_height_m), PF(scan_speed_ms),
+    PF(cruise_clearance_m), PF(max_obstacle_height_m), PF(land_from_m), PF(descend_speed_ms),
+    PF(disarm_height_m), PF(scan_speed_ms),
     PF(transit_speed_ms), PF(climb_speed_ms), PF(search_sigmas), PF(search_min_half_m),
     PF(line_spacing_radii), PF(cross_margin_m), PF(step_m), PF(step_fraction),
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),
@@ -163,6 +164,12 @@ struct Planner {
         d["last_chord_m"] = double(s.line.chord_m);
         d["retries_left"] = int(s.retries_left);
         d["takeoffs"] = int(s.takeoffs);
+        d["ground_z_m"] = double(s.ground_z_m);
+        d["disarmed"] = s.disarmed;
+        d["drift_u"] = double(s.drift_u);
+        d["drift_w"] = double(s.drift_w);
+        d["n_fix_u"] = int(s.n_fix_u);
+        d["n_fix_w"] = int(s.n_fix_w);
         d["updates"] = int(s.updates);
         return d;
     }

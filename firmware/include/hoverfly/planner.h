@@ -10,8 +10,9 @@
  *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (to the search start) -> SEARCH (raster lines
  *   along u, the way in, across the prior region) -> CROSS (a line along w through the first
  *   chord's middle) -> REFINE (along u through the centre) -> RECROSS (along w again) -> APPROACH
- *   (over the predicted centre at cruise) -> DESCEND (to approach height, the head checked
- *   below) -> LAND -> DONE       (FAILED: gave up, landing where it is)
+ *   (over the predicted centre at cruise) -> DESCEND (quickly, to 2 cm above the rest height; the
+ *   head checked below) -> LAND (the commander's; the drive cut once the feet are down, as the
+ *   paper's operator's kill switch) -> DONE       (FAILED: gave up, landing where it is)
  *
  * Drift: the lateral estimate drifts at a nearly constant rate proportional to the height (on
  * the twin ~4 mm/s at 0.31 m, ~1.5 mm/s at 0.10 m: a derotation rate error times the height).
@@ -113,7 +114,9 @@ typedef struct {
 typedef struct {
     float cruise_clearance_m;     /* cruise height above the higher of head and obstacles */
     float max_obstacle_height_m;  /* environment assumption (no lateral sensing) */
-    float approach_height_m;      /* height above the head before LAND */
+    float land_from_m;            /* LAND from this far above the rest (gear) height */
+    float descend_speed_ms;       /* the quick descent over the head */
+    float disarm_height_m;        /* touchdown: within this of the rest height, cut the drive */
     float scan_speed_ms;          /* operator-rate speed along a search line */
     float transit_speed_ms;       /* top speed of the steered moves between lines */
     float climb_speed_ms;         /* top vertical speed of the steered climb / descent */
@@ -187,6 +190,8 @@ typedef struct {
     float drift_u, drift_w;       /* nav drift per unit height-time (m / (m s) = 1/s) */
     float floor_elev_m;           /* the floor's elevation at the last line */
     uint32_t takeoffs;
+    float ground_z_m;             /* the height reading at rest on the pad */
+    bool disarmed;                /* the planner cut the drive at touchdown */
     /* surface tracking from the ToF */
     bool have_range;
     float last_range_m, last_range_t_s;

@@ -8,7 +8,9 @@
 void hf_planner_params_default(hf_planner_params_t *p) {
     p->cruise_clearance_m = 0.05f;    /* the feet ~4 cm above the tallest obstacle */
     p->max_obstacle_height_m = 0.26f; /* environment assumption: the courses' tallest plant, 25 cm */
-    p->approach_height_m = 0.05f;     /* the paper's hover height, then LAND */
+    p->land_from_m = 0.02f;           /* LAND from 2 cm above the rest height: down in ~0.4 s */
+    p->descend_speed_ms = 0.15f;      /* a quick descent onto the head (the operator: 0.2) */
+    p->disarm_height_m = 0.006f;      /* feet down: within 6 mm of the rest height, cut the drive */
     p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
@@ -470,6 +472,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         s->started = true;
         s->t_start_s = in->t_s;
     }
+
     uint32_t n = in->n_tof < HF_PLANNER_MAX_TOF ? in->n_tof : HF_PLANNER_MAX_TOF;
     for (uint32_t k = 0; k < n; ++k) track_sample(s, in, &in->tof[k]);
 
@@ -492,7 +495,13 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
 
     switch (s->phase) {
     case HF_PLAN_IDLE:
-        if (in->mode == HF_MODE_DISARMED || in->mode == HF_MODE_LANDED) start_takeoff(s, in, out);
+        /* on the pad: wait for the height estimate at rest (the gear height the commander takes as
+         * its ground height at the take-off request), then go */
+        if ((in->mode == HF_MODE_DISARMED || in->mode == HF_MODE_LANDED) &&
+            ((in->alt_valid && in->alt_z_m > 0.003f) || t - s->t_start_s > 3.0f)) {
+            s->ground_z_m = hf_clampf(in->alt_z_m, 0.0f, 0.1f);
+            start_takeoff(s, in, out);
+        }
         break;
     case HF_PLAN_TAKEOFF:
         if (flying) {
@@ -585,41 +594,57 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         break;
     }
     case HF_PLAN_DESCEND: {
+        /* quickly down over the predicted centre (the flow sensor is defocused close to the
+         * florets: no hovering there), to land_from_m above the ground height */
         predict_head(s);
-        float tgt[3] = {s->head_m[0], s->head_m[1], s->p.approach_height_m};
-        if (steer(s, in, tgt, s->p.climb_speed_ms, out)) {
-            if (head_below(s)) {
-                cmd_base(out, HF_REQ_LAND);
-                set_phase(s, HF_PLAN_LAND, t);
-            } else if (s->retries_left > 0) {
-                s->retries_left--;
-                s->target_m[0] = in->sp_pos_m[0];
-                s->target_m[1] = in->sp_pos_m[1];
-                s->target_m[2] = s->cruise_m;
-                set_phase(s, HF_PLAN_CLIMB, t); /* back up, then cross again around the estimate */
-                s->moving = true;
-                s->t_move_s = t;
-            } else {
-                s->failure = HF_PLAN_FAIL_LOST_HEAD;
-                set_phase(s, HF_PLAN_FAILED, t);
-            }
+        float z_end = s->ground_z_m + s->p.land_from_m;
+        float dx = s->head_m[0] - in->sp_pos_m[0], dy = s->head_m[1] - in->sp_pos_m[1];
+        float k = s->p.steer_gain / s->p.update_period_s;
+        if (in->sp_pos_m[2] > z_end + 0.002f) {
+            float dz = z_end - in->sp_pos_m[2];
+            float vz = s->p.descend_speed_ms;
+            if (-dz < vz * s->p.update_period_s) vz = -dz / s->p.update_period_s;
+            cmd_rates(out, dx * k, dy * k, -vz);
+            break;
+        }
+        if (head_below(s)) { /* the head is under the feet: land, cut the drive at touchdown */
+            cmd_base(out, HF_REQ_LAND);
+            set_phase(s, HF_PLAN_LAND, t);
+        } else if (s->retries_left > 0) {
+            s->retries_left--;
+            s->target_m[0] = in->sp_pos_m[0];
+            s->target_m[1] = in->sp_pos_m[1];
+            s->target_m[2] = s->cruise_m;
+            set_phase(s, HF_PLAN_CLIMB, t); /* back up, then cross again around the estimate */
+            s->moving = true;
+            s->t_move_s = t;
+        } else {
+            s->failure = HF_PLAN_FAIL_LOST_HEAD;
+            set_phase(s, HF_PLAN_FAILED, t);
         }
         break;
     }
     case HF_PLAN_LAND:
-        if (in->mode == HF_MODE_LANDED || in->mode == HF_MODE_DISARMED) {
+        if (in->mode == HF_MODE_LANDING || in->mode == HF_MODE_FLYING) {
+            /* the operator's kill switch: once the feet are down, cut the drive so the robot does
+             * not skate on the head while the commander's touchdown detector waits */
+            float above = in->alt_z_m - s->ground_z_m;
+            if (above < s->p.disarm_height_m || (t - s->t_phase_s > 1.2f && above < 2.0f * s->p.land_from_m)) {
+                cmd_base(out, HF_REQ_DISARM);
+                s->disarmed = true;
+            } else if (in->mode == HF_MODE_FLYING) {
+                cmd_base(out, HF_REQ_LAND);
+            }
+        } else if (in->mode == HF_MODE_LANDED || in->mode == HF_MODE_DISARMED) {
             if (head_below(s)) {
                 set_phase(s, HF_PLAN_DONE, t);
-            } else if (s->retries_left > 0 && in->mode == HF_MODE_LANDED &&
-                       t - s->t_start_s < s->p.mission_timeout_s) {
+            } else if (s->retries_left > 0 && t - s->t_start_s < s->p.mission_timeout_s) {
                 s->retries_left--;
-                start_takeoff(s, in, out); /* landed beside the head: up and look again */
+                start_takeoff(s, in, out); /* down beside the head: up and look again */
             } else {
                 s->failure = HF_PLAN_FAIL_LOST_HEAD;
                 set_phase(s, HF_PLAN_FAILED, t);
             }
-        } else if (in->mode == HF_MODE_FLYING) {
-            cmd_base(out, HF_REQ_LAND);
         }
         break;
     case HF_PLAN_FAILED:
