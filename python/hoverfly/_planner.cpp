@@ -185,6 +185,14 @@ NB_MODULE(_planner, m) {
         hf_planner_params_default(&p);
         return params_to_dict(p);
     });
+    for (size_t i = 0; i < sizeof(kParams) / sizeof(kParams[0]); ++i)
+        if (kParams[i].offset != i * sizeof(float))
+            throw nb::import_error("hoverfly._planner: kParams is not in hf_planner_params_t declaration order");
+    m.def("param_names", [] {
+        std::vector<std::string> v;
+        for (const ParamField &f : kParams) v.push_back(f.name);
+        return v;
+    }, "hf_planner_params_t field names in declaration order");
     m.def("phase_name", [](int p) { return std::string(hf_planner_phase_name(uint8_t(p))); });
     nb::class_<Planner>(m, "Planner")
         .def(nb::init<nb::object, nb::object, double, double>(), "params"_a, "pos_m"_a, "sigma_m"_a,

@@ -61,11 +61,14 @@ class AutoPlanner:
         self.done = False
         self._c = None
         self.log: List[Dict[str, Any]] = []  # per update: t_s, phase, request, target, rate
+        self.inputs: List[tuple] = []        # per update: the hf_planner_input_t fields given to C
 
     def reset(self, prior: FlowerPrior) -> None:
         self._c = _planner.Planner(self.params, list(prior.pos_m), float(prior.sigma_m), float(prior.head_radius_m))
         self.done = False
         self.log = []
+        self.inputs = []
+        self.prior = prior
 
     @property
     def state(self) -> Dict[str, Any]:
@@ -76,11 +79,12 @@ class AutoPlanner:
             raise RuntimeError("AutoPlanner.update before reset(prior)")
         st = obs.state
         tof = np.asarray(obs.tof, dtype=float).reshape(-1, 3)
-        c = self._c.update(
-            float(obs.t_s), _vec(st, "nav.pos_m", 3), _vec(st, "nav.vel_ms", 3), _scalar(st, "nav.yaw_rad"),
-            _scalar(st, "alt.z_m"), _scalar(st, "alt.zdot_ms"), bool(_scalar(st, "alt.valid")),
-            bool(_scalar(st, "lat.valid")), int(_scalar(st, "cmd.mode")), bool(_scalar(st, "cmd.airborne")),
-            _vec(st, "cmd.sp.pos_m", 3), np.ascontiguousarray(tof))
+        args = (float(obs.t_s), _vec(st, "nav.pos_m", 3), _vec(st, "nav.vel_ms", 3), _scalar(st, "nav.yaw_rad"),
+                _scalar(st, "alt.z_m"), _scalar(st, "alt.zdot_ms"), bool(_scalar(st, "alt.valid")),
+                bool(_scalar(st, "lat.valid")), int(_scalar(st, "cmd.mode")), bool(_scalar(st, "cmd.airborne")),
+                _vec(st, "cmd.sp.pos_m", 3), np.ascontiguousarray(tof))
+        self.inputs.append(args)
+        c = self._c.update(*args)
         self.done = bool(c["done"])
         self.log.append({"t_s": float(obs.t_s), "phase": _planner.phase_name(c["phase"]),
                          "request": REQUEST_NAMES.get(c["request"], str(c["request"])),
