@@ -37,7 +37,7 @@ struct ParamField {
 const ParamField kParams[] = {
     PF(cruise_clearance_m), PF(max_obstacle_height_m), PF(land_from_m), PF(descend_speed_ms),
     PF(disarm_height_m), PF(scan_speed_ms),
-    PF(transit_speed_ms), PF(climb_speed_ms), PF(search_sigmas), PF(search_min_half_m),
+    PF(transit_speed_ms), PF(climb_speed_ms), PF(search_clearance_m), PF(search_sigmas), PF(search_min_half_m),
     PF(line_spacing_radii), PF(cross_margin_m), PF(step_m), PF(step_fraction),
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),
     PF(update_period_s), PF(steer_gain), PF(arrive_m), PF(settle_tol_m), PF(settle_s),
@@ -153,6 +153,7 @@ struct Planner {
         d["head_m"] = floats(s.head_m, 2);
         d["prior_m"] = floats(s.prior.pos_m, 3);
         d["cruise_m"] = double(s.cruise_m);
+        d["search_z_m"] = double(s.search_z_m);
         d["search_half_m"] = double(s.search_half_m);
         d["line_spacing_m"] = double(s.line_spacing_m);
         d["raster_index"] = int(s.raster_index);

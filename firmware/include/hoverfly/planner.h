@@ -42,7 +42,8 @@
  * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
  * max_obstacle_height_m (no lateral sensing: the robot cruises above every obstacle at
  * cruise_clearance_m, the flight software's terrain following holding it above whatever is
- * below); the floor around the flower is flat within a step_m.
+ * below); the search region around the prior is a clearing, free of obstacles up to the search
+ * height (the prior's head top + search_clearance_m); the floor there is flat within a step_m.
  *
  * Bounded memory: everything in hf_planner_t; at most HF_PLANNER_MAX_TOF samples per update (the
  * oldest beyond that are the caller's to drop; 30 Hz for 1 s is 30). Never NaN: non-finite inputs
@@ -120,6 +121,7 @@ typedef struct {
     float scan_speed_ms;          /* operator-rate speed along a search line */
     float transit_speed_ms;       /* top speed of the steered moves between lines */
     float climb_speed_ms;         /* top vertical speed of the steered climb / descent */
+    float search_clearance_m;     /* search lines this far above the prior's head top (<= cruise) */
     float search_sigmas;          /* search half-width: search_sigmas * sigma + head radius */
     float search_min_half_m;      /* ... at least this */
     float line_spacing_radii;     /* raster line spacing in head radii */
@@ -169,6 +171,7 @@ typedef struct {
     bool started;
     float t_start_s, t_phase_s;
     float cruise_m;               /* cruise height above the surface below */
+    float search_z_m;             /* the search lines' height */
     float search_half_m;
     float line_spacing_m;
     float step_m;                 /* the step threshold in use */

@@ -14,6 +14,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
+    p->search_clearance_m = 0.12f;    /* search lines 12 cm above the head's top: it fills the cone */
     p->search_sigmas = 2.0f;          /* +-10 cm for the 5 cm prior: the courses' uniform +-10 cm */
     p->search_min_half_m = 0.05f;
     p->line_spacing_radii = 1.6f;     /* every centre within 0.8 R of a line: chords >= 1.2 R */
@@ -323,7 +324,7 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
     hf_plan_line_t *l = &s->line;
     float v = s->p.scan_speed_ms;
     if (!s->line_active) {
-        float tgt[3] = {l->start_m[0], l->start_m[1], in->sp_pos_m[2]};
+        float tgt[3] = {l->start_m[0], l->start_m[1], s->search_z_m};
         if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
             s->line_active = true;
             l->leg = 0;
@@ -440,6 +441,10 @@ void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flo
     float sig = prior->sigma_m > 0.0f ? prior->sigma_m : 0.0f;
     float top = prior->pos_m[2] > p->max_obstacle_height_m ? prior->pos_m[2] : p->max_obstacle_height_m;
     s->cruise_m = top + p->cruise_clearance_m;
+    /* lower over the search region (assumed clear: the flower's clearing): the head fills the
+     * cone from closer, and the lateral drift, proportional to the height, is smaller */
+    s->search_z_m = prior->pos_m[2] + p->search_clearance_m;
+    if (s->search_z_m > s->cruise_m) s->search_z_m = s->cruise_m;
     s->search_half_m = p->search_sigmas * sig + r;
     if (s->search_half_m < p->search_min_half_m) s->search_half_m = p->search_min_half_m;
     s->line_spacing_m = p->line_spacing_radii * r;
