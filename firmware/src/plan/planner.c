@@ -324,8 +324,16 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
     hf_plan_line_t *l = &s->line;
     float v = s->p.scan_speed_ms;
     if (!s->line_active) {
+        /* to the start at the height it is at (cruise on the way in: over the obstacles), then
+         * down (or up) to the search height there */
+        if (!l->at_start) {
+            if (!s->moving) s->target_m[2] = in->sp_pos_m[2];
+            float tgt[3] = {l->start_m[0], l->start_m[1], s->target_m[2]};
+            if (steer(s, in, tgt, s->p.transit_speed_ms, out)) l->at_start = true;
+            return false;
+        }
         float tgt[3] = {l->start_m[0], l->start_m[1], s->search_z_m};
-        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
+        if (steer(s, in, tgt, s->p.climb_speed_ms, out)) {
             s->line_active = true;
             l->leg = 0;
             l->min_elev_m = s->elev_m;
