@@ -18,9 +18,9 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->search_sigmas = 2.0f;          /* +-10 cm for the 5 cm prior: the courses' uniform +-10 cm */
     p->search_min_half_m = 0.05f;
     p->line_spacing_radii = 1.6f;     /* every centre within 0.8 R of a line: chords >= 1.2 R */
-    p->cross_margin_m = 0.03f;
-    p->step_m = 0.02f;                /* 8x the ToF's 1-sigma at 0.3 m */
-    p->step_fraction = 0.25f;         /* 5 cm for a 20 cm head: what a climbing robot never misses by */
+    p->cross_margin_m = 0.035f;
+    p->step_m = 0.012f;               /* 6x the ToF's 1-sigma at 0.15 m (1 mm + 0.5 %) */
+    p->step_fraction = 0.4f;          /* 3.6 cm for a 9 cm head, 1.2 cm (step_m) for a 3 cm one */
     p->head_level_fraction = 0.5f;
     p->min_reliability = 10.0f;
     p->min_chord_m = 0.01f;
@@ -297,8 +297,10 @@ static void raster_line(hf_planner_t *s) {
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
 }
 
+/* Cross/refine lines: from just off the head's rim (the cone reads the head from ~1 cm outside
+ * it) to just off the other side, no further: the flower's clearing may be small. */
 static float chord_half(const hf_planner_t *s) {
-    return 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
+    return s->prior.head_radius_m + s->p.cross_margin_m;
 }
 
 static void next_raster_or_fail(hf_planner_t *s, float t) {
@@ -347,7 +349,7 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
     float progress = along(sp, l->start_m, l->dir);
     if (l->leg == 0) {
         bool past = l->have_entry &&
-                    progress >= along(l->entry_m, l->start_m, l->dir) + 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
+                    progress >= along(l->entry_m, l->start_m, l->dir) + 2.0f * s->prior.head_radius_m + 0.02f;
         if (progress >= l->length_m || past) {
             if (!l->have_entry) { /* nothing on this line */
                 cmd_base(out, HF_REQ_HOLD);
