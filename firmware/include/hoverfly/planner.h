@@ -150,6 +150,7 @@ typedef struct {
     float length_m;
     uint8_t leg;                  /* 0: along dir, 1: back along -dir */
     bool at_start;                /* reached the start (then: to the search height there) */
+    bool extended;                /* started on the head: moved back once */
     bool in_head;                 /* the surface below is the head (this leg) */
     bool have_entry, have_back_entry, have_chord;
     float entry_m[2];             /* nav position where the head began, going out */

@@ -336,6 +336,16 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
         }
         float tgt[3] = {l->start_m[0], l->start_m[1], s->search_z_m};
         if (steer(s, in, tgt, s->p.climb_speed_ms, out)) {
+            if (head_below(s) && !l->extended) {
+                /* the line starts on the head (it lies at the region's edge): start it further
+                 * back, where the floor is, so the head has an entry on the way out */
+                float back = 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
+                for (int i = 0; i < 2; ++i) l->start_m[i] -= l->dir[i] * back;
+                l->length_m += back;
+                l->extended = true;
+                l->at_start = false;
+                return false;
+            }
             s->line_active = true;
             l->leg = 0;
             l->min_elev_m = s->elev_m;
