@@ -110,6 +110,8 @@ typedef struct {
     float sp_pos_m[3];    /* the commander's current setpoint */
     uint32_t n_tof;
     hf_planner_range_t tof[HF_PLANNER_MAX_TOF]; /* downward ToF since the last update, in order */
+    /* (alt_zdot_ms, lat_valid, airborne: what the robot has, passed for other strategies; this
+     * one does not use them) */
 } hf_planner_input_t;
 
 typedef struct {
@@ -213,7 +215,6 @@ typedef struct {
     float invalid_s;
     int32_t retries_left;
     uint32_t updates;
-    uint32_t head_samples;        /* samples classified as head, whole mission */
     uint32_t chords;
 } hf_planner_t;
 
