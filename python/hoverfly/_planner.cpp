@@ -36,7 +36,7 @@ struct ParamField {
 #define PF(n) {#n, offsetof(hf_planner_params_t, n)}
 const ParamField kParams[] = {
     PF(cruise_clearance_m), PF(max_obstacle_height_m), PF(land_from_m), PF(descend_speed_ms),
-    PF(disarm_height_m), PF(scan_speed_ms),
+    PF(disarm_height_m), PF(scan_speed_ms), PF(search_speed_ms),
     PF(transit_speed_ms), PF(climb_speed_ms), PF(search_clearance_m), PF(search_sigmas), PF(search_min_half_m),
     PF(line_spacing_radii), PF(cross_margin_m), PF(step_m), PF(step_fraction),
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),

@@ -120,7 +120,8 @@ typedef struct {
     float land_from_m;            /* LAND from this far above the rest (gear) height */
     float descend_speed_ms;       /* the quick descent over the head */
     float disarm_height_m;        /* touchdown: within this of the rest height, cut the drive */
-    float scan_speed_ms;          /* operator-rate speed along a search line */
+    float scan_speed_ms;          /* operator-rate speed along a cross/refine line */
+    float search_speed_ms;        /* ... along a raster (search) line */
     float transit_speed_ms;       /* top speed of the steered moves between lines */
     float climb_speed_ms;         /* top vertical speed of the steered climb / descent */
     float search_clearance_m;     /* search lines this far above the prior's head top (<= cruise) */

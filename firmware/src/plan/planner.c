@@ -11,7 +11,8 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->land_from_m = 0.02f;           /* LAND from 2 cm above the rest height: down in ~0.4 s */
     p->descend_speed_ms = 0.15f;      /* a quick descent onto the head (the operator: 0.2) */
     p->disarm_height_m = 0.006f;      /* feet down: within 6 mm of the rest height, cut the drive */
-    p->scan_speed_ms = 0.10f;         /* 3.3 mm between 30 Hz samples; a head crossed in ~1 s */
+    p->scan_speed_ms = 0.10f;         /* cross/refine lines: 3.3 mm between 30 Hz samples */
+    p->search_speed_ms = 0.15f;       /* raster lines: less time to drift before the head is found */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
     p->search_clearance_m = 0.12f;    /* search lines 12 cm above the head's top: it fills the cone */
@@ -324,7 +325,8 @@ static void next_raster_or_fail(hf_planner_t *s, float t) {
  * (the chord's far end) or the line's start. Returns true when the line is over. */
 static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_output_t *out) {
     hf_plan_line_t *l = &s->line;
-    float v = s->p.scan_speed_ms;
+    /* the raster looks for the head: fast; the cross/refine lines measure it: slow */
+    float v = l->kind == HF_PLAN_SEARCH ? s->p.search_speed_ms : s->p.scan_speed_ms;
     if (!s->line_active) {
         /* to the start at the height it is at (cruise on the way in: over the obstacles), then
          * down (or up) to the search height there */
