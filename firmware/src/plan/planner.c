@@ -12,7 +12,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->descend_speed_ms = 0.15f;      /* a quick descent onto the head (the operator: 0.2) */
     p->disarm_height_m = 0.006f;      /* feet down: within 6 mm of the rest height, cut the drive */
     p->scan_speed_ms = 0.10f;         /* cross/refine lines: 3.3 mm between 30 Hz samples */
-    p->search_speed_ms = 0.15f;       /* raster lines: less time to drift before the head is found */
+    p->search_speed_ms = 0.10f;       /* raster lines (15 cm/s measured worse: 94 % / 78 % vs 95 % / 81 %) */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
     p->search_clearance_m = 0.12f;    /* search lines 12 cm above the head's top: it fills the cone */
