@@ -65,9 +65,10 @@ def test_randomized_batch():
     """A small randomized batch per course (flower +-10 cm from the prior, layout and sensor
     seeds; hoverfly.mission.fly_batch, seeds 0..3 / 0..2 of seed 5). Bound: at least 3 of 4 and
     2 of 3 land on the head and still, and the landed runs' error RMS is under 2.5 cm. The
-    100-run rates are 95 % (course1) and 81 % (course2) with 1.35 / 1.42 cm RMS (docs/planner.md), so a batch this small succeeds
-    mostly, but not always: the runs are deterministic (seeded), so this is no coin toss, and a
-    regression that halves the rate or doubles the error fails it."""
+    100-run rates are 95 % (course1) and 81 % (course2) with 1.35 / 1.42 cm RMS
+    (docs/planner.md), so a batch this small succeeds mostly, but not always: the runs are
+    deterministic (seeded), so this is no coin toss, and a regression that halves the rate or
+    doubles the error fails it."""
     for course, runs, need in (("course1", 4, 3), ("course2", 3, 2)):
         s = fly_batch(course, AutoPlanner, runs, 5, duration_s=AutoPlanner.DURATION_S)
         ok = round(s["success_rate"] * runs)
