@@ -701,8 +701,10 @@ def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int =
     """Fly one mission: the course, the planner above the C flight software, truth-judged.
 
     config: the robot's mass configuration; "without_mcu" (1.24 g), as the paper flew its
-    operator flights (computation offboard). duration_s: default the course's time_limit_s.
-    seed: the simulator's (sensor noise, module mismatch) seed."""
+    operator flights (computation offboard). duration_s: default the planner's own time budget
+    (a DURATION_S attribute: the autonomous search needs longer than an operator who sees the
+    flower) or else the course's time_limit_s. seed: the simulator's (sensor noise, module
+    mismatch) seed."""
     from . import firmware
     from .robot import load_robot
     from .sim import DEFAULT_RECORD, Simulator
@@ -723,7 +725,9 @@ def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int =
     rec = list(DEFAULT_RECORD) + ["alt.surface_steps", "alt.rejected", "flow_meas.status", "cmd.activity"]
     if record:
         rec += [r for r in record if r not in rec]
-    duration = float(duration_s if duration_s is not None else course.time_limit_s)
+    if duration_s is None:
+        duration_s = getattr(planner, "DURATION_S", None) or course.time_limit_s
+    duration = float(duration_s)
     flight = sim.run(computer, None, duration, record=rec,
                      initial_state={"pos_m": course.start_pos_m(rob.gear_height_m)})
     j = _judge(course, rob, flight)
