@@ -150,7 +150,8 @@ typedef struct {
     uint8_t kind;                 /* hf_plan_phase_t of the line: SEARCH, CROSS or REFINE */
     float dir[2];                 /* unit direction of travel */
     float start_m[2];             /* nav frame */
-    float length_m;
+    float length_m;               /* without the head: the line ends here */
+    float max_progress_m;         /* with it: out at most this far (the near limit) */
     uint8_t leg;                  /* 0: along dir, 1: back along -dir */
     bool at_start;                /* reached the start (then: to the search height there) */
     bool extended;                /* started on the head: moved back once */

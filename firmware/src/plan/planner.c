@@ -123,6 +123,7 @@ static void line_start(hf_planner_t *s, uint8_t kind, const float c[2], const fl
         l->start_m[i] = c[i] - d[i] * half;
     }
     l->length_m = 2.0f * half;
+    l->max_progress_m = 2.0f * half;
     l->min_elev_m = s->elev_m;
     s->line_active = false; /* first fly to its start */
 }
@@ -285,17 +286,44 @@ static bool steer(hf_planner_t *s, const hf_planner_input_t *in, const float tar
 }
 
 /* ---- the search plan ---------------------------------------------------------------------- */
+/* Where a line along u may go at most toward the near edge (u relative to the prior, negative):
+ * the region's near edge + 1 cm. Whatever is on the way in (plants beside the path) lies behind
+ * it, so the lines along u are flown from the far side toward it and turn back at the latest
+ * there (the lateral estimate has drifted by then: every centimetre kept from it counts). */
+static float near_limit_u(const hf_planner_t *s) { return -s->search_half_m - 0.01f; }
+
+static float rel_along(const hf_planner_t *s, const float p[2], const float axis[2]);
+
+/* The distance along the current line (from its start) to the near limit, for lines along -u. */
+static void line_set_near_limit(hf_planner_t *s) {
+    hf_plan_line_t *l = &s->line;
+    float start_u = rel_along(s, l->start_m, s->axis_u);
+    float to_limit = start_u - near_limit_u(s);
+    l->max_progress_m = to_limit < l->max_progress_m ? to_limit : l->max_progress_m;
+}
+
+/* Raster line k at offsets (in line spacings) 0, +1, -1, +2, -2 ... (odd count) or +0.5, -0.5,
+ * +1.5, -1.5 ... (even count): the middle first. Every line is flown along -u, from the far
+ * edge of the region toward the way in, and ends where the far rim of any head it could cross
+ * has been passed (a centre at u >= -(search_half - R) within half a spacing of the line has its
+ * far rim at u >= -(search_half - R) + sqrt(R^2 - (spacing/2)^2)), 1 cm further; with the head
+ * found, it goes on past it to the near limit at most. */
 static void raster_line(hf_planner_t *s) {
-    int32_t k = s->raster_index; /* 0, +1, -1, +2, -2, ... */
-    int32_t m = (k + 1) / 2;
-    float off = (float)((k % 2 == 1) ? m : -m) * s->line_spacing_m;
+    int32_t k = s->raster_index;
+    float m = (s->raster_lines % 2 == 1) ? (float)((k + 1) / 2) : (float)(k / 2) + 0.5f;
+    bool plus = (s->raster_lines % 2 == 1) ? (k % 2 == 1) : (k % 2 == 0);
+    float off = (plus ? m : -m) * s->line_spacing_m;
+    float r = s->prior.head_radius_m, hs = 0.5f * s->line_spacing_m;
+    float half_chord = r * r > hs * hs ? hf_sqrtf(r * r - hs * hs) : 0.0f;
+    float u_end = -(s->search_half_m - r) + half_chord - 0.01f;
     float c[2], d[2];
-    float sign = (k % 2 == 0) ? 1.0f : -1.0f; /* alternate directions: shorter repositioning */
     for (int i = 0; i < 2; ++i) {
         c[i] = s->prior.pos_m[i] + s->axis_w[i] * off;
-        d[i] = s->axis_u[i] * sign;
+        d[i] = -s->axis_u[i];
     }
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
+    s->line.length_m = s->search_half_m - u_end;
+    line_set_near_limit(s);
 }
 
 /* Cross/refine lines: from just off the head's rim (the cone reads the head from ~1 cm outside
@@ -344,6 +372,7 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
                 float back = 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
                 for (int i = 0; i < 2; ++i) l->start_m[i] -= l->dir[i] * back;
                 l->length_m += back;
+                l->max_progress_m += back;
                 l->extended = true;
                 l->at_start = false;
                 return false;
@@ -362,7 +391,8 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
     if (l->leg == 0) {
         bool past = l->have_entry &&
                     progress >= along(l->entry_m, l->start_m, l->dir) + 2.0f * s->prior.head_radius_m + 0.02f;
-        if (progress >= l->length_m || past) {
+        if ((!l->have_entry && progress >= l->length_m) ||
+            (l->have_entry && (past || progress >= l->max_progress_m))) {
             if (!l->have_entry) { /* nothing on this line */
                 cmd_base(out, HF_REQ_HOLD);
                 s->line_active = false;
@@ -433,8 +463,13 @@ static void predict_head(hf_planner_t *s) {
 
 static void head_line(hf_planner_t *s, uint8_t kind) {
     predict_head(s);
-    const float *axis = (kind == HF_PLAN_CROSS || kind == HF_PLAN_RECROSS) ? s->axis_w : s->axis_u;
-    line_start(s, kind, s->head_m, axis, chord_half(s));
+    if (kind == HF_PLAN_CROSS || kind == HF_PLAN_RECROSS) {
+        line_start(s, kind, s->head_m, s->axis_w, chord_half(s));
+        return;
+    }
+    float d[2] = {-s->axis_u[0], -s->axis_u[1]}; /* from the far side, as the raster */
+    line_start(s, kind, s->head_m, d, chord_half(s));
+    line_set_near_limit(s);
 }
 
 /* Shift everything stored in the nav frame (the flight software resets the lateral origin to
@@ -472,10 +507,12 @@ void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flo
     s->line_spacing_m = p->line_spacing_radii * r;
     s->step_m = p->step_fraction * prior->pos_m[2];
     if (s->step_m < p->step_m) s->step_m = p->step_m;
-    /* lines at offsets 0, +-1, +-2 ... spacing: every centre within search_half - r of the prior
-     * is within half a spacing of a line */
-    int32_t per_side = (int32_t)((s->search_half_m - r) / s->line_spacing_m + 0.5f);
-    s->raster_lines = 2 * per_side + 1;
+    /* as few lines as put every centre within search_half - r of the prior (the courses' +-10
+     * cm) within half a spacing of one: 4 at 1.6 R spacing for R 4 cm */
+    float cover = 2.0f * (s->search_half_m - r) / s->line_spacing_m;
+    s->raster_lines = (int32_t)cover;
+    if ((float)s->raster_lines < cover - 1e-3f) s->raster_lines++;
+    if (s->raster_lines < 1) s->raster_lines = 1;
     s->retries_left = (int32_t)p->retries;
     s->axis_u[0] = 1.0f;
     s->axis_w[1] = 1.0f;
