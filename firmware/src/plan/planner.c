@@ -206,6 +206,17 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
             return;
         }
         s->step_pending = false;
+        float level = r - s->pending_range_m;
+        if (level < 0.0f) level = -level;
+        if (to_old >= step && level < 0.5f * step) {
+            /* neither level predicts it, but it stays at the pending sample's: the rate was wrong
+             * (after flying over leaves, or a hard stop), not the surface; without this a wrong
+             * rate makes every later sample a "step". Rate from the two, no step. */
+            if (dtp > 1e-3f) s->range_rate_ms = hf_clampf((r - s->pending_range_m) / dtp, -1.0f, 1.0f);
+            s->last_range_m = r;
+            s->last_range_t_s = t;
+            return;
+        }
         if (to_old >= step) { /* another jump: take the pending one as real, look at this afresh */
             s->elev_m -= s->pending_jump_m;
             s->steps++;
