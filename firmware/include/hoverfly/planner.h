@@ -139,7 +139,7 @@ typedef struct {
     float steer_gain;             /* fraction of the remaining distance covered per period */
     float arrive_m;               /* the setpoint has arrived this close to the target */
     float settle_tol_m;           /* ... and the estimate is this close (or settle_s passed) */
-    float settle_s;
+    float settle_s;               /* (also the wait at a line's turn, twice that while the height moves) */
     float move_timeout_s;         /* a move that never settles: go on anyway */
     float estimate_timeout_s;     /* altitude invalid this long: fail (land) */
     float mission_timeout_s;      /* give up and land after this long */
@@ -154,6 +154,8 @@ typedef struct {
     float max_progress_m;         /* with it: out at most this far (the near limit) */
     uint8_t leg;                  /* 0: along dir, 1: back along -dir */
     bool at_start;                /* reached the start (then: to the search height there) */
+    bool turning;                 /* stopped at the turn, the height settling */
+    float turn_t_s;
     bool extended;                /* started on the head: moved back once */
     bool in_head;                 /* the surface below is the head (this leg) */
     bool have_entry, have_back_entry, have_chord;
@@ -183,7 +185,8 @@ typedef struct {
     float step_m;                 /* the step threshold in use */
     float axis_u[2], axis_w[2];   /* the raster frame */
     int32_t raster_index;         /* next raster line: offsets 0, +1, -1, +2, -2 ... */
-    int32_t raster_lines;
+    int32_t raster_lines;         /* lines in the first pass (a re-search: the other parity) */
+    uint8_t raster_pass;          /* 0: first pass, 1, 2: re-searches */
     hf_plan_line_t line;
     bool line_active;             /* flying along the line (else: moving to its start) */
     float target_m[3];            /* the current move's target */

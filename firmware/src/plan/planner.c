@@ -319,10 +319,15 @@ static void line_set_near_limit(hf_planner_t *s) {
  * has been passed (a centre at u >= -(search_half - R) within half a spacing of the line has its
  * far rim at u >= -(search_half - R) + sqrt(R^2 - (spacing/2)^2)), 1 cm further; with the head
  * found, it goes on past it to the near limit at most. */
+/* Lines in this pass: a re-search (the pass found nothing) flies the other parity, its lines
+ * half a spacing from the last pass's, over the same region: what the drifting estimate put
+ * between two lines, or at the edge of one, lies on a line now. */
+static int32_t pass_lines(const hf_planner_t *s) { return s->raster_lines + (int32_t)(s->raster_pass % 2u); }
+
 static void raster_line(hf_planner_t *s) {
-    int32_t k = s->raster_index;
-    float m = (s->raster_lines % 2 == 1) ? (float)((k + 1) / 2) : (float)(k / 2) + 0.5f;
-    bool plus = (s->raster_lines % 2 == 1) ? (k % 2 == 1) : (k % 2 == 0);
+    int32_t k = s->raster_index, n = pass_lines(s);
+    float m = (n % 2 == 1) ? (float)((k + 1) / 2) : (float)(k / 2) + 0.5f;
+    bool plus = (n % 2 == 1) ? (k % 2 == 1) : (k % 2 == 0);
     float off = (plus ? m : -m) * s->line_spacing_m;
     float r = s->prior.head_radius_m, hs = 0.5f * s->line_spacing_m;
     float half_chord = r * r > hs * hs ? hf_sqrtf(r * r - hs * hs) : 0.0f;
@@ -345,10 +350,11 @@ static float chord_half(const hf_planner_t *s) {
 
 static void next_raster_or_fail(hf_planner_t *s, float t) {
     s->raster_index++;
-    if (s->raster_index >= s->raster_lines) {
+    if (s->raster_index >= pass_lines(s)) {
         if (s->retries_left > 0) {
             s->retries_left--;
             s->raster_index = 0;
+            s->raster_pass++;
         } else {
             s->failure = HF_PLAN_FAIL_NOT_FOUND;
             set_phase(s, HF_PLAN_FAILED, t);
@@ -410,7 +416,28 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
                 s->floor_elev_m = l->min_elev_m;
                 return true;
             }
+            /* stop, and let the height settle before coming back: just off the head the terrain
+             * following is still moving the robot down, and a back entry read while the range's
+             * rate changes comes as a ramp, not a step */
+            if (!l->turning) {
+                l->turning = true;
+                l->turn_t_s = in->t_s;
+                cmd_base(out, HF_REQ_HOLD);
+                return false;
+            }
+            float waited = in->t_s - l->turn_t_s;
+            float zdot = in->alt_zdot_ms < 0.0f ? -in->alt_zdot_ms : in->alt_zdot_ms;
+            /* settle_s (1 s: 2 updates), up to twice that while the height still moves */
+            if (waited < s->p.settle_s || (zdot > 0.02f && waited < 2.0f * s->p.settle_s)) {
+                cmd_base(out, HF_REQ_NONE);
+                return false;
+            }
+            /* the turn is 2 R + 2 cm past the entry (or at the near limit): off the head, over
+             * the floor. Take what is below as the floor again: the robot's quick drop after
+             * leaving the head (the terrain following re-anchoring) can pass for a surface
+             * step up, and a tracker that thinks it is on the head sees no back entry. */
             l->leg = 1;
+            if (past) l->min_elev_m = s->elev_m;
             l->in_head = is_head_level(s, s->elev_m - l->min_elev_m);
             cmd_rates(out, -l->dir[0] * v, -l->dir[1] * v, 0.0f);
             return false;
