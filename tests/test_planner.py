@@ -65,7 +65,7 @@ def test_randomized_batch():
     """A small randomized batch per course (flower +-10 cm from the prior, layout and sensor
     seeds; hoverfly.mission.fly_batch, seeds 0..3 / 0..2 of seed 5). Bound: at least 3 of 4 and
     2 of 3 land on the head and still, and the landed runs' error RMS is under 2.5 cm. The
-    100-run rates are 95 % (course1) and 81 % (course2) with 1.35 / 1.42 cm RMS
+    100-run rates are 98 % (course1) and 90 % (course2) with 1.35 / 1.20 cm RMS
     (docs/planner.md), so a batch this small succeeds mostly, but not always: the runs are
     deterministic (seeded), so this is no coin toss, and a regression that halves the rate or
     doubles the error fails it."""
@@ -149,7 +149,7 @@ _missing = planner_m0.toolchain_missing()
 def test_m0_bit_exact_and_footprint(mission, tmp_path):
     """The planner cross-built for ARMv6-M (soft float) on QEMU's microbit, on this mission's
     observation stream: every command and state word bit-identical to the host build of the same
-    harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (436 + 828
+    harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (460 + 828
     B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~36 000
     today: 2 ms at 48 MHz, 0.4 % of the core at 2 Hz); stack under 1.5 KB."""
     p, _r = mission

@@ -8,7 +8,8 @@
  * field for the simulator's truth; the output is one hf_command_t for the commander.
  *
  *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (to the search start) -> SEARCH (raster lines
- *   along u, the way in, across the prior region) -> CROSS (a line along w through the first
+ *   along -u, from the prior region's far edge toward the way in, never past its near edge: what
+ *   the robot flew over on the way in lies behind it) -> CROSS (a line along w through the first
  *   chord's middle) -> REFINE (along u through the centre) -> RECROSS (along w again) -> APPROACH
  *   (over the predicted centre at cruise) -> DESCEND (quickly, to 2 cm above the rest height; the
  *   head checked below) -> LAND (the commander's; the drive cut once the feet are down, as the
