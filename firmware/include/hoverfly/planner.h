@@ -8,7 +8,8 @@
  * field for the simulator's truth; the output is one hf_command_t for the commander.
  *
  *   TAKEOFF -> CLIMB (cruise height) -> TRANSIT (to the search start) -> SEARCH (raster lines
- *   along u, the way in, across the prior region) -> CROSS (a line along w through the first
+ *   along -u, from the prior region's far edge toward the way in, never past its near edge: what
+ *   the robot flew over on the way in lies behind it) -> CROSS (a line along w through the first
  *   chord's middle) -> REFINE (along u through the centre) -> RECROSS (along w again) -> APPROACH
  *   (over the predicted centre at cruise) -> DESCEND (quickly, to 2 cm above the rest height; the
  *   head checked below) -> LAND (the commander's; the drive cut once the feet are down, as the
@@ -139,7 +140,7 @@ typedef struct {
     float steer_gain;             /* fraction of the remaining distance covered per period */
     float arrive_m;               /* the setpoint has arrived this close to the target */
     float settle_tol_m;           /* ... and the estimate is this close (or settle_s passed) */
-    float settle_s;
+    float settle_s;               /* (also the wait at a line's turn, twice that while the height moves) */
     float move_timeout_s;         /* a move that never settles: go on anyway */
     float estimate_timeout_s;     /* altitude invalid this long: fail (land) */
     float mission_timeout_s;      /* give up and land after this long */
@@ -150,9 +151,12 @@ typedef struct {
     uint8_t kind;                 /* hf_plan_phase_t of the line: SEARCH, CROSS or REFINE */
     float dir[2];                 /* unit direction of travel */
     float start_m[2];             /* nav frame */
-    float length_m;
+    float length_m;               /* without the head: the line ends here */
+    float max_progress_m;         /* with it: out at most this far (the near limit) */
     uint8_t leg;                  /* 0: along dir, 1: back along -dir */
     bool at_start;                /* reached the start (then: to the search height there) */
+    bool turning;                 /* stopped at the turn, the height settling */
+    float turn_t_s;
     bool extended;                /* started on the head: moved back once */
     bool in_head;                 /* the surface below is the head (this leg) */
     bool have_entry, have_back_entry, have_chord;
@@ -182,7 +186,8 @@ typedef struct {
     float step_m;                 /* the step threshold in use */
     float axis_u[2], axis_w[2];   /* the raster frame */
     int32_t raster_index;         /* next raster line: offsets 0, +1, -1, +2, -2 ... */
-    int32_t raster_lines;
+    int32_t raster_lines;         /* lines in the first pass (a re-search: the other parity) */
+    uint8_t raster_pass;          /* 0: first pass, 1, 2: re-searches */
     hf_plan_line_t line;
     bool line_active;             /* flying along the line (else: moving to its start) */
     float target_m[3];            /* the current move's target */

@@ -123,6 +123,7 @@ static void line_start(hf_planner_t *s, uint8_t kind, const float c[2], const fl
         l->start_m[i] = c[i] - d[i] * half;
     }
     l->length_m = 2.0f * half;
+    l->max_progress_m = 2.0f * half;
     l->min_elev_m = s->elev_m;
     s->line_active = false; /* first fly to its start */
 }
@@ -205,6 +206,17 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
             return;
         }
         s->step_pending = false;
+        float level = r - s->pending_range_m;
+        if (level < 0.0f) level = -level;
+        if (to_old >= step && level < 0.5f * step) {
+            /* neither level predicts it, but it stays at the pending sample's: the rate was wrong
+             * (after flying over leaves, or a hard stop), not the surface; without this a wrong
+             * rate makes every later sample a "step". Rate from the two, no step. */
+            if (dtp > 1e-3f) s->range_rate_ms = hf_clampf((r - s->pending_range_m) / dtp, -1.0f, 1.0f);
+            s->last_range_m = r;
+            s->last_range_t_s = t;
+            return;
+        }
         if (to_old >= step) { /* another jump: take the pending one as real, look at this afresh */
             s->elev_m -= s->pending_jump_m;
             s->steps++;
@@ -285,17 +297,49 @@ static bool steer(hf_planner_t *s, const hf_planner_input_t *in, const float tar
 }
 
 /* ---- the search plan ---------------------------------------------------------------------- */
+/* Where a line along u may go at most toward the near edge (u relative to the prior, negative):
+ * the region's near edge + 1 cm. Whatever is on the way in (plants beside the path) lies behind
+ * it, so the lines along u are flown from the far side toward it and turn back at the latest
+ * there (the lateral estimate has drifted by then: every centimetre kept from it counts). */
+static float near_limit_u(const hf_planner_t *s) { return -s->search_half_m - 0.01f; }
+
+static float rel_along(const hf_planner_t *s, const float p[2], const float axis[2]);
+
+/* The distance along the current line (from its start) to the near limit, for lines along -u. */
+static void line_set_near_limit(hf_planner_t *s) {
+    hf_plan_line_t *l = &s->line;
+    float start_u = rel_along(s, l->start_m, s->axis_u);
+    float to_limit = start_u - near_limit_u(s);
+    l->max_progress_m = to_limit < l->max_progress_m ? to_limit : l->max_progress_m;
+}
+
+/* Raster line k at offsets (in line spacings) 0, +1, -1, +2, -2 ... (odd count) or +0.5, -0.5,
+ * +1.5, -1.5 ... (even count): the middle first. Every line is flown along -u, from the far
+ * edge of the region toward the way in, and ends where the far rim of any head it could cross
+ * has been passed (a centre at u >= -(search_half - R) within half a spacing of the line has its
+ * far rim at u >= -(search_half - R) + sqrt(R^2 - (spacing/2)^2)), 1 cm further; with the head
+ * found, it goes on past it to the near limit at most. */
+/* Lines in this pass: a re-search (the pass found nothing) flies the other parity, its lines
+ * half a spacing from the last pass's, over the same region: what the drifting estimate put
+ * between two lines, or at the edge of one, lies on a line now. */
+static int32_t pass_lines(const hf_planner_t *s) { return s->raster_lines + (int32_t)(s->raster_pass % 2u); }
+
 static void raster_line(hf_planner_t *s) {
-    int32_t k = s->raster_index; /* 0, +1, -1, +2, -2, ... */
-    int32_t m = (k + 1) / 2;
-    float off = (float)((k % 2 == 1) ? m : -m) * s->line_spacing_m;
+    int32_t k = s->raster_index, n = pass_lines(s);
+    float m = (n % 2 == 1) ? (float)((k + 1) / 2) : (float)(k / 2) + 0.5f;
+    bool plus = (n % 2 == 1) ? (k % 2 == 1) : (k % 2 == 0);
+    float off = (plus ? m : -m) * s->line_spacing_m;
+    float r = s->prior.head_radius_m, hs = 0.5f * s->line_spacing_m;
+    float half_chord = r * r > hs * hs ? hf_sqrtf(r * r - hs * hs) : 0.0f;
+    float u_end = -(s->search_half_m - r) + half_chord - 0.01f;
     float c[2], d[2];
-    float sign = (k % 2 == 0) ? 1.0f : -1.0f; /* alternate directions: shorter repositioning */
     for (int i = 0; i < 2; ++i) {
         c[i] = s->prior.pos_m[i] + s->axis_w[i] * off;
-        d[i] = s->axis_u[i] * sign;
+        d[i] = -s->axis_u[i];
     }
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
+    s->line.length_m = s->search_half_m - u_end;
+    line_set_near_limit(s);
 }
 
 /* Cross/refine lines: from just off the head's rim (the cone reads the head from ~1 cm outside
@@ -306,10 +350,11 @@ static float chord_half(const hf_planner_t *s) {
 
 static void next_raster_or_fail(hf_planner_t *s, float t) {
     s->raster_index++;
-    if (s->raster_index >= s->raster_lines) {
+    if (s->raster_index >= pass_lines(s)) {
         if (s->retries_left > 0) {
             s->retries_left--;
             s->raster_index = 0;
+            s->raster_pass++;
         } else {
             s->failure = HF_PLAN_FAIL_NOT_FOUND;
             set_phase(s, HF_PLAN_FAILED, t);
@@ -344,6 +389,7 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
                 float back = 2.0f * s->prior.head_radius_m + s->p.cross_margin_m;
                 for (int i = 0; i < 2; ++i) l->start_m[i] -= l->dir[i] * back;
                 l->length_m += back;
+                l->max_progress_m += back;
                 l->extended = true;
                 l->at_start = false;
                 return false;
@@ -362,14 +408,36 @@ static bool run_line(hf_planner_t *s, const hf_planner_input_t *in, hf_planner_o
     if (l->leg == 0) {
         bool past = l->have_entry &&
                     progress >= along(l->entry_m, l->start_m, l->dir) + 2.0f * s->prior.head_radius_m + 0.02f;
-        if (progress >= l->length_m || past) {
+        if ((!l->have_entry && progress >= l->length_m) ||
+            (l->have_entry && (past || progress >= l->max_progress_m))) {
             if (!l->have_entry) { /* nothing on this line */
                 cmd_base(out, HF_REQ_HOLD);
                 s->line_active = false;
                 s->floor_elev_m = l->min_elev_m;
                 return true;
             }
+            /* stop, and let the height settle before coming back: just off the head the terrain
+             * following is still moving the robot down, and a back entry read while the range's
+             * rate changes comes as a ramp, not a step */
+            if (!l->turning) {
+                l->turning = true;
+                l->turn_t_s = in->t_s;
+                cmd_base(out, HF_REQ_HOLD);
+                return false;
+            }
+            float waited = in->t_s - l->turn_t_s;
+            float zdot = in->alt_zdot_ms < 0.0f ? -in->alt_zdot_ms : in->alt_zdot_ms;
+            /* settle_s (1 s: 2 updates), up to twice that while the height still moves */
+            if (waited < s->p.settle_s || (zdot > 0.02f && waited < 2.0f * s->p.settle_s)) {
+                cmd_base(out, HF_REQ_NONE);
+                return false;
+            }
+            /* the turn is 2 R + 2 cm past the entry (or at the near limit): off the head, over
+             * the floor. Take what is below as the floor again: the robot's quick drop after
+             * leaving the head (the terrain following re-anchoring) can pass for a surface
+             * step up, and a tracker that thinks it is on the head sees no back entry. */
             l->leg = 1;
+            if (past) l->min_elev_m = s->elev_m;
             l->in_head = is_head_level(s, s->elev_m - l->min_elev_m);
             cmd_rates(out, -l->dir[0] * v, -l->dir[1] * v, 0.0f);
             return false;
@@ -433,8 +501,13 @@ static void predict_head(hf_planner_t *s) {
 
 static void head_line(hf_planner_t *s, uint8_t kind) {
     predict_head(s);
-    const float *axis = (kind == HF_PLAN_CROSS || kind == HF_PLAN_RECROSS) ? s->axis_w : s->axis_u;
-    line_start(s, kind, s->head_m, axis, chord_half(s));
+    if (kind == HF_PLAN_CROSS || kind == HF_PLAN_RECROSS) {
+        line_start(s, kind, s->head_m, s->axis_w, chord_half(s));
+        return;
+    }
+    float d[2] = {-s->axis_u[0], -s->axis_u[1]}; /* from the far side, as the raster */
+    line_start(s, kind, s->head_m, d, chord_half(s));
+    line_set_near_limit(s);
 }
 
 /* Shift everything stored in the nav frame (the flight software resets the lateral origin to
@@ -472,10 +545,12 @@ void hf_planner_init(hf_planner_t *s, const hf_planner_params_t *p, const hf_flo
     s->line_spacing_m = p->line_spacing_radii * r;
     s->step_m = p->step_fraction * prior->pos_m[2];
     if (s->step_m < p->step_m) s->step_m = p->step_m;
-    /* lines at offsets 0, +-1, +-2 ... spacing: every centre within search_half - r of the prior
-     * is within half a spacing of a line */
-    int32_t per_side = (int32_t)((s->search_half_m - r) / s->line_spacing_m + 0.5f);
-    s->raster_lines = 2 * per_side + 1;
+    /* as few lines as put every centre within search_half - r of the prior (the courses' +-10
+     * cm) within half a spacing of one: 4 at 1.6 R spacing for R 4 cm */
+    float cover = 2.0f * (s->search_half_m - r) / s->line_spacing_m;
+    s->raster_lines = (int32_t)cover;
+    if ((float)s->raster_lines < cover - 1e-3f) s->raster_lines++;
+    if (s->raster_lines < 1) s->raster_lines = 1;
     s->retries_left = (int32_t)p->retries;
     s->axis_u[0] = 1.0f;
     s->axis_w[1] = 1.0f;
