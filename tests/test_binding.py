@@ -284,3 +284,12 @@ def test_cli():
     assert set(data) == set(firmware.default_params("hoverfly"))
     r = _cli("params", "--stack", "nope")
     assert r.returncode != 0 and r.stderr.count("\n") == 1 and "nope" in r.stderr
+
+
+def test_batch_rows_must_match():
+    """Inputs and commands go tick for tick: a row-count mismatch is one clear ValueError naming
+    both counts (the binding's shared row check), never a read past the shorter array."""
+    core = _core.Flight(dict(make_params("hoverfly", {})))
+    ni, nc = len(firmware.input_columns()), len(firmware.command_columns())
+    with pytest.raises(ValueError, match="inputs has 5 rows but commands has 4"):
+        core.run(np.zeros((5, ni)), np.zeros((4, nc)), [])

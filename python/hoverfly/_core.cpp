@@ -269,6 +269,15 @@ void fill_from_row(T *dst, const std::vector<Column> &cols, const double *data, 
     for (size_t c = 0; c < cols.size(); c++) hf_field_set(dst, cols[c].f, cols[c].index, row[c]);
 }
 
+// Batch arrays go with the inputs row for row: one clear error when they do not.
+static void require_same_rows(size_t n_inputs, size_t n_other, const char *other) {
+    if (n_other != n_inputs) {
+        throw nb::value_error(("inputs has " + std::to_string(n_inputs) + " rows but " + other + " has " +
+                               std::to_string(n_other) + ": one row per tick in both")
+                                  .c_str());
+    }
+}
+
 // A 2-D float64 C-contiguous view of `obj` with `ncols` columns; clear errors otherwise.
 nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>
 as_matrix(nb::handle obj, size_t ncols, const char *what, const char *columns_fn, nb::object &keep) {
@@ -367,11 +376,7 @@ public:
         auto in_m = as_matrix(inputs, in_cols.size(), "inputs", "hoverfly.firmware.input_columns()", keep_in);
         auto cmd_m = as_matrix(commands, cmd_cols.size(), "commands", "hoverfly.firmware.command_columns()", keep_cmd);
         const size_t n = in_m.shape(0);
-        if (cmd_m.shape(0) != n) {
-            throw nb::value_error(("inputs has " + std::to_string(n) + " rows but commands has " +
-                                   std::to_string(cmd_m.shape(0)) + ": one row per tick in both")
-                                      .c_str());
-        }
+        require_same_rows(n, cmd_m.shape(0), "commands");
 
         // Signals to write per tick: every output field, then each recorded state field.
         struct Signal {
@@ -551,11 +556,7 @@ nb::bytes record_stream(nb::dict params, nb::handle inputs, nb::handle commands,
     auto in_m = as_matrix(inputs, in_cols.size(), "inputs", "hoverfly.firmware.input_columns()", keep_in);
     auto cmd_m = as_matrix(commands, cmd_cols.size(), "commands", "hoverfly.firmware.command_columns()", keep_cmd);
     const size_t n = in_m.shape(0);
-    if (cmd_m.shape(0) != n) {
-        throw nb::value_error(("inputs has " + std::to_string(n) + " rows but commands has " +
-                               std::to_string(cmd_m.shape(0)) + ": one row per tick in both")
-                                  .c_str());
-    }
+    require_same_rows(n, cmd_m.shape(0), "commands");
     std::vector<uint8_t> dump;
     std::string error;
     {
@@ -613,11 +614,7 @@ nb::dict run_estimators(nb::dict params, nb::handle inputs, nb::handle aux, std:
     auto in_m = as_matrix(inputs, in_cols.size(), "inputs", "hoverfly.firmware.input_columns()", keep_in);
     auto aux_m = as_matrix(aux, 8, "aux", "q_w, q_x, q_y, q_z, acc_up, acc_x, acc_y, on_ground", keep_aux);
     const size_t n = in_m.shape(0);
-    if (aux_m.shape(0) != n) {
-        throw nb::value_error(("inputs has " + std::to_string(n) + " rows but aux has " +
-                               std::to_string(aux_m.shape(0)) + ": one row per tick in both")
-                                  .c_str());
-    }
+    require_same_rows(n, aux_m.shape(0), "aux");
     struct Signal {
         const hf_field_t *f;
         double *data;
