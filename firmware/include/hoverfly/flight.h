@@ -72,10 +72,12 @@ typedef struct {
     bool drive_enabled;
 } hf_output_t;
 
+/* Field order: the tick reads hf_flight_t's own small fields as offsets from one base register, and
+ * the M4's VLDR/VSTR reach only 1020 bytes from it, so the two large members (the parameters, 800
+ * bytes, and the gyro history, 1000) come last: each access beyond the reach costs an extra address
+ * instruction (layout only: the same bits; hosts read every field by name, introspect.h). */
 typedef struct {
-    hf_flight_params_t params;
     hf_attitude_t att;
-    hf_gyro_history_t gyro_hist;
     hf_altitude_t alt;
     hf_tof_measurement_t tof_meas;
     hf_lateral_t lat;
@@ -135,6 +137,8 @@ typedef struct {
     hf_quat_t ext_q_now;
     uint32_t ext_t_us;
     bool has_ext;
+    hf_gyro_history_t gyro_hist;
+    hf_flight_params_t params;
 } hf_flight_t;
 
 void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack);

@@ -216,7 +216,6 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
 /* ---- hf_flight_t -------------------------------------------------------------------------- */
 
 #define HF_STATE_LIST(T, X)                                                                        \
-    X(T, SKIP, params)                                                                             \
     /* attitude */                                                                                 \
     X(T, SKIP, att.p) X(T, Q, att.q) X(T, V3, att.rate_rads) X(T, V3, att.bias_int_rads)           \
     X(T, V3, att.bias_prior_rads) X(T, V3, att.acc_filt_ms2) X(T, V3, att.error)                   \
@@ -224,9 +223,6 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, U32, att.rejected_samples) X(T, B, att.initialized) X(T, B, att.has_last_t)               \
     X(T, B, att.at_rest) X(T, V3, att.acc_world_ms2) X(T, V3, att.gyro_lp_rads)                    \
     X(T, V3, att.acc_lp_ms2) X(T, V3, att.bias_rest_rads) X(T, F, att.rest_s)                      \
-    /* gyro history */                                                                             \
-    X(T, U32A, gyro_hist.t_us) X(T, FA, gyro_hist.dt_s) X(T, V3A, gyro_hist.rate)                  \
-    X(T, U32, gyro_hist.head) X(T, U32, gyro_hist.count)                                           \
     /* altitude */                                                                                 \
     X(T, SKIP, alt.p) X(T, F, alt.z_m) X(T, F, alt.zdot_ms) X(T, FA2, alt.P)                       \
     X(T, F, alt.last_innovation_m) X(T, F, alt.last_accel_ms2) X(T, F, alt.step_sum_m)             \
@@ -279,7 +275,11 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, U8, pending_tof_reliability)            \
     X(T, U32, pending_tof_t_us) X(T, F, pending_tof_distance_m) X(T, U8, tick_work)                \
     X(T, FA, ext_pos_m) X(T, Q, ext_quat) X(T, FA, ext_origin_m) X(T, FA, ext_vel_ms)            \
-    X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)
+    X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)                                       \
+    /* gyro history */                                                                             \
+    X(T, U32A, gyro_hist.t_us) X(T, FA, gyro_hist.dt_s) X(T, V3A, gyro_hist.rate)                  \
+    X(T, U32, gyro_hist.head) X(T, U32, gyro_hist.count)                                           \
+    X(T, SKIP, params)
 HF_TABLE(hf_flight_t, HF_STATE_LIST, k_state)
 
 /* ---- access ------------------------------------------------------------------------------- */
