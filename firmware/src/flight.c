@@ -152,17 +152,12 @@ static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
     hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
 }
 
-/* x - x is +0 for every finite x and NaN for +-inf and NaN, and a NaN stays NaN through a sum: the
- * sum of the differences is 0 exactly when every value is finite (the same test as one
- * hf_isfinitef per value, without a compare and branch for each) */
-#define FIN_D(x) ((x) - (x))
+/* one compare for all (hf_fin_d: 0 exactly when every value is finite) */
 static bool state_finite(const hf_flight_t *f) {
-    const float d = FIN_D(f->att.q.w) + FIN_D(f->att.q.x) + FIN_D(f->att.q.y) + FIN_D(f->att.q.z) +
-                    FIN_D(f->alt.z_m) + FIN_D(f->alt.zdot_ms) + FIN_D(f->lat.v_ms[0]) + FIN_D(f->lat.v_ms[1]) +
-                    FIN_D(f->lat.pos_m[0]) + FIN_D(f->lat.pos_m[1]) + FIN_D(f->pos_ctl.thrust_n) +
-                    FIN_D(f->att_ctl.torque_nm.x) + FIN_D(f->att_ctl.torque_nm.y) +
-                    FIN_D(f->att_ctl.torque_nm.z) + FIN_D(f->alt.P[0][0]) + FIN_D(f->lat.P[0][0]) +
-                    FIN_D(f->lat.P[1][1]);
+    const float d = hf_q_fin_d(f->att.q) + hf_fin_d(f->alt.z_m) + hf_fin_d(f->alt.zdot_ms) +
+                    hf_fin_d(f->lat.v_ms[0]) + hf_fin_d(f->lat.v_ms[1]) + hf_fin_d(f->lat.pos_m[0]) +
+                    hf_fin_d(f->lat.pos_m[1]) + hf_fin_d(f->pos_ctl.thrust_n) + hf_v3_fin_d(f->att_ctl.torque_nm) +
+                    hf_fin_d(f->alt.P[0][0]) + hf_fin_d(f->lat.P[0][0]) + hf_fin_d(f->lat.P[1][1]);
     return d == 0.0f;
 }
 
@@ -201,8 +196,8 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     /* --- external pose: kept whatever nav_source is, used only with nav_source 1 --- */
     if (in->ext_new) {
         hf_quat_t qe = {in->ext_quat[0], in->ext_quat[1], in->ext_quat[2], in->ext_quat[3]};
-        bool finite = hf_q_isfinite(qe) && hf_isfinitef(in->ext_pos_m[0]) && hf_isfinitef(in->ext_pos_m[1]) &&
-                      hf_isfinitef(in->ext_pos_m[2]);
+        bool finite = hf_q_fin_d(qe) + hf_fin_d(in->ext_pos_m[0]) + hf_fin_d(in->ext_pos_m[1]) +
+                          hf_fin_d(in->ext_pos_m[2]) == 0.0f;
         if (finite) {
             qe = hf_q_normalize(qe);
             /* velocity: a finite difference of consecutive samples, low-passed (first order,

@@ -54,6 +54,10 @@ static inline float hf_clampf(float x, float lo, float hi) {
     return x;
 }
 static inline bool hf_isfinitef(float x) { return (x - x) == 0.0f; } /* NaN and +-inf give NaN */
+/* x - x: +0 for a finite x, NaN for +-inf and NaN. A NaN stays NaN through a sum, so a sum of these
+ * is 0 exactly when every term is finite: one compare for several values (not a sum of the values
+ * themselves, which could overflow). */
+static inline float hf_fin_d(float x) { return x - x; }
 
 /* Vectors */
 static inline hf_vec3_t hf_v3(float x, float y, float z) {
@@ -68,7 +72,8 @@ static inline hf_vec3_t hf_v3_cross(hf_vec3_t a, hf_vec3_t b) {
     return hf_v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
 static inline float hf_v3_norm(hf_vec3_t a) { return hf_sqrtf(hf_v3_dot(a, a)); }
-static inline bool hf_v3_isfinite(hf_vec3_t a) { return hf_isfinitef(a.x) && hf_isfinitef(a.y) && hf_isfinitef(a.z); }
+static inline float hf_v3_fin_d(hf_vec3_t a) { return hf_fin_d(a.x) + hf_fin_d(a.y) + hf_fin_d(a.z); }
+static inline bool hf_v3_isfinite(hf_vec3_t a) { return hf_v3_fin_d(a) == 0.0f; }
 
 /* Quaternions */
 static inline hf_quat_t hf_q_identity(void) {
@@ -94,9 +99,8 @@ static inline hf_quat_t hf_q_normalize(hf_quat_t q) {
     hf_quat_t r = {q.w * inv, q.x * inv, q.y * inv, q.z * inv};
     return r;
 }
-static inline bool hf_q_isfinite(hf_quat_t q) {
-    return hf_isfinitef(q.w) && hf_isfinitef(q.x) && hf_isfinitef(q.y) && hf_isfinitef(q.z);
-}
+static inline float hf_q_fin_d(hf_quat_t q) { return hf_fin_d(q.w) + hf_fin_d(q.x) + hf_fin_d(q.y) + hf_fin_d(q.z); }
+static inline bool hf_q_isfinite(hf_quat_t q) { return hf_q_fin_d(q) == 0.0f; }
 /* Rotate a body vector into the world frame, and back: v' = v + 2 w (u x v) + 2 u x (u x v),
  * u = (x, y, z): two cross products, no matrix. */
 static inline hf_vec3_t hf_q_rotate(hf_quat_t q, hf_vec3_t v) {

@@ -106,7 +106,7 @@ static void collective_interval(const hf_allocate_t *s, const float base[HF_NUM_
 
 void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
     s->saturation = 0;
-    if (!s->ok || !hf_isfinitef(thrust) || !hf_v3_isfinite(tau)) {
+    if (!s->ok || !(hf_fin_d(thrust) + hf_v3_fin_d(tau) == 0.0f)) { /* all finite */
         for (int i = 0; i < HF_NUM_MODULES; ++i) s->lift_n[i] = 0.0f;
         memset(s->achieved, 0, sizeof(s->achieved));
         return;

@@ -85,7 +85,7 @@ hf_flow_measurement_t hf_flow_measure(const hf_flow_params_t *p, const hf_flow_t
         m.status = HF_FLOW_REJECT_WINDOW;
         return m;
     }
-    if (!hf_isfinitef(z_m) || !hf_q_isfinite(q) || !hf_v3_isfinite(w_window_rad) || !hf_v3_isfinite(w_now)) {
+    if (!(hf_fin_d(z_m) + hf_q_fin_d(q) + hf_v3_fin_d(w_window_rad) + hf_v3_fin_d(w_now) == 0.0f)) { /* all finite */
         m.status = HF_FLOW_REJECT_VALUE;
         return m;
     }

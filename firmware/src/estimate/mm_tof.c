@@ -30,7 +30,7 @@ hf_tof_measurement_t hf_tof_measure(const hf_tof_params_t *p, const hf_tof_trig_
     hf_tof_measurement_t m;
     m.z_m = 0.0f;
     m.sigma_m = 1.0f;
-    if (!hf_isfinitef(distance_m) || !hf_q_isfinite(q)) {
+    if (!(hf_fin_d(distance_m) + hf_q_fin_d(q) == 0.0f)) { /* all finite */
         m.status = HF_TOF_REJECT_VALUE;
         return m;
     }
