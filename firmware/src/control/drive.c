@@ -30,15 +30,17 @@ void hf_drive_set_table(hf_drive_t *s, const hf_calibration_t *cal) {
  * lift <= L[k+1] and L[k+1] > L[k] is the largest k with L[k] < lift (then L[k] < lift <= L[k+1],
  * and every earlier L[k'+1] <= L[k] < lift), found in three comparisons. */
 static float lift_to_amplitude_rising(const hf_calibration_t *cal, int m, float lift) {
-    const float *V = cal->lift_table_v[m], *L = cal->lift_table_n[m];
+    const float *L = cal->lift_table_n[m];
     if (!(lift > L[0])) return 0.0f;
     _Static_assert(HF_LIFT_TABLE_POINTS == 8, "three binary-search steps");
-    int k = 0;
-    if (L[k + 4] < lift) k += 4;
-    if (L[k + 2] < lift) k += 2;
-    if (L[k + 1] < lift) k += 1;
-    if (k == HF_LIFT_TABLE_POINTS - 1) return V[HF_LIFT_TABLE_POINTS - 1]; /* above the table */
-    return V[k] + (lift - L[k]) * (V[k + 1] - V[k]) / (L[k + 1] - L[k]);
+    /* the search on a pointer into the column (a conditional add per step, no index arithmetic) */
+    const float *Lk = L;
+    if (Lk[4] < lift) Lk += 4;
+    if (Lk[2] < lift) Lk += 2;
+    if (Lk[1] < lift) Lk += 1;
+    const float *Vk = cal->lift_table_v[m] + (Lk - L);
+    if (Lk == L + HF_LIFT_TABLE_POINTS - 1) return *Vk; /* above the table */
+    return Vk[0] + (lift - Lk[0]) * (Vk[1] - Vk[0]) / (Lk[1] - Lk[0]);
 }
 
 float hf_lift_to_amplitude(const hf_calibration_t *cal, int m, float lift) {
@@ -64,26 +66,30 @@ float hf_amplitude_to_lift(const hf_calibration_t *cal, int m, float amp) {
 void hf_drive_update(hf_drive_t *s, const hf_calibration_t *cal, const float lift[HF_NUM_MODULES],
                      bool enabled, float dt) {
     const float two_pi = 2.0f * HF_PI;
-    float amp_max = 0.5f * s->p.max_peak_v;
-    float step = s->p.slew_v_per_s * dt;
-    for (int i = 0; i < HF_NUM_MODULES; ++i) {
-        float target = !enabled                 ? 0.0f
-                       : (s->rising >> i) & 1u ? lift_to_amplitude_rising(cal, i, lift[i])
-                                               : hf_lift_to_amplitude(cal, i, lift[i]);
-        target = hf_clampf(target, 0.0f, amp_max); /* NaN -> 0 */
-        float a = s->amplitude_v[i];
-        if (!enabled) {
-            a = 0.0f; /* a cut is immediate, never slewed */
-        } else if (target > a + step) {
-            a += step;
-        } else if (target < a - step) {
-            a -= step;
-        } else {
-            a = target;
+    const float amp_max = 0.5f * s->p.max_peak_v;
+    if (!enabled) {
+        for (int i = 0; i < HF_NUM_MODULES; ++i) { /* a cut is immediate, never slewed */
+            s->amplitude_v[i] = 0.0f;
+            s->offset_v[i] = 0.0f;
         }
-        a = hf_clampf(a, 0.0f, amp_max);
-        s->amplitude_v[i] = a;
-        s->offset_v[i] = a; /* unipolar: 0 .. 2a */
+    } else {
+        const float step = s->p.slew_v_per_s * dt;
+        for (int i = 0; i < HF_NUM_MODULES; ++i) {
+            float target = (s->rising >> i) & 1u ? lift_to_amplitude_rising(cal, i, lift[i])
+                                                 : hf_lift_to_amplitude(cal, i, lift[i]);
+            target = hf_clampf(target, 0.0f, amp_max); /* NaN -> 0 */
+            float a = s->amplitude_v[i];
+            if (target > a + step) {
+                a += step;
+            } else if (target < a - step) {
+                a -= step;
+            } else {
+                a = target;
+            }
+            a = hf_clampf(a, 0.0f, amp_max);
+            s->amplitude_v[i] = a;
+            s->offset_v[i] = a; /* unipolar: 0 .. 2a */
+        }
     }
     float ph = s->phase_rad + two_pi * s->p.flap_hz * hf_clampf(dt, 0.0f, 0.1f);
     while (ph >= two_pi) ph -= two_pi;
