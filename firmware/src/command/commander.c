@@ -342,7 +342,7 @@ void hf_commander_update(hf_commander_t *s, const hf_command_t *cmd, const hf_na
             s->sp.pos_m[2] = floor_z;
             s->sp.vel_ms[2] = 0.0f;
         }
-        float vz = nav->vel_ms[2] < 0.0f ? -nav->vel_ms[2] : nav->vel_ms[2];
+        float vz = fabsf(nav->vel_ms[2]);
         bool low = nav->pos_m[2] < s->ground_z_m + p->land_detect_m &&
                    s->sp.pos_m[2] < s->ground_z_m + p->land_detect_m;
         if (low && vz < p->land_detect_speed_ms) {

@@ -204,12 +204,10 @@ bool hf_attitude_update(hf_attitude_t *s, uint32_t t_us, hf_vec3_t gyro, hf_vec3
     } else {
         float an = hf_sqrtf(hf_v3_dot(a, a));
         if (an > 1e-3f) {
-            float dev_g = an - HF_GRAVITY_MS2;
-            if (dev_g < 0.0f) dev_g = -dev_g;
+            float dev_g = fabsf(an - HF_GRAVITY_MS2);
             w = gate_weight(dev_g, p->acc_gate_g_frac);
             if (specific_thrust_ms2 > 0.0f) {
-                float dev_t = an - specific_thrust_ms2;
-                if (dev_t < 0.0f) dev_t = -dev_t;
+                float dev_t = fabsf(an - specific_thrust_ms2);
                 w *= gate_weight(dev_t, p->acc_gate_thrust_frac);
             }
             /* world up in the body frame (hf_q_world_up_in_body) */

@@ -107,8 +107,7 @@ hf_flow_measurement_t hf_flow_measure(const hf_flow_params_t *p, const hf_flow_t
         m.status = HF_FLOW_REJECT_QUALITY;
         return m;
     }
-    float ar0 = m.rate_rads[0] < 0.0f ? -m.rate_rads[0] : m.rate_rads[0];
-    float ar1 = m.rate_rads[1] < 0.0f ? -m.rate_rads[1] : m.rate_rads[1];
+    float ar0 = fabsf(m.rate_rads[0]), ar1 = fabsf(m.rate_rads[1]);
     if (p->sat_frac > 0.0f) {
         /* a clamped axis reads low: keep it as a lower bound instead of a measurement */
         float lim = p->sat_frac * p->max_rate_rads;

@@ -287,7 +287,7 @@ static __attribute__((noinline)) void rice_run(hf_recorder_t *r, bw_t *bp, uint3
  * 32767; ToF counts are unsigned, so the bias trick covers [0, 65534] with limit 0: see to_ucount). */
 HF_REC_INLINE bool to_count(float x, float inv_lsb, float lsb, int32_t *c) {
     float y = x * inv_lsb;
-    float ay = y < 0.0f ? -y : y;
+    float ay = fabsf(y);
     if (!(ay < 32767.0f)) return false;                   /* also NaN */
     int32_t n = (int32_t)(y + 32768.5f) - 32768;           /* round half up (y + bias > 0) */
     if (fbits((float)n * lsb) != fbits(x)) return false;   /* off the grid (or -0.0) */

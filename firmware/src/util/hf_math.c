@@ -26,7 +26,7 @@ void hf_sincosf(float x, float *s, float *c) {
         *c = x - x;
         return;
     }
-    float ax = x < 0.0f ? -x : x;
+    float ax = fabsf(x); /* VABS: one instruction (and the same comparisons) */
     if (ax > 1.0e5f) { /* far outside flight angles: reduce coarsely, still deterministic */
         float turns = x / (2.0f * HF_PI);
         float k = (float)(int32_t)turns;
@@ -73,7 +73,7 @@ static float atan_unit(float t) {
 
 float hf_atan2f(float y, float x) {
     if (!hf_isfinitef(x) || !hf_isfinitef(y)) return (x - x) + (y - y);
-    float ax = x < 0.0f ? -x : x, ay = y < 0.0f ? -y : y;
+    float ax = fabsf(x), ay = fabsf(y); /* +0 where x < 0 ? -x : x kept -0: atan_unit(+-0) is +0 */
     if (ax == 0.0f && ay == 0.0f) return 0.0f;
     float a;
     if (ay <= ax) {
