@@ -114,8 +114,12 @@ void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *s
         hf_sincosf(0.5f * sp->yaw_rad, &s->sin_half_yaw, &s->cos_half_yaw);
     }
     const float sy = s->sin_half_yaw, cy = s->cos_half_yaw;
-    hf_quat_t q_yaw = {cy, 0.0f, 0.0f, sy};
-    hf_vec3_t b3 = hf_q_rotate_inv(q_yaw, hf_v3_scale(f, 1.0f / hf_v3_norm(f)));
-    hf_quat_t q_tilt = hf_q_normalize((hf_quat_t){1.0f + b3.z, -b3.y, b3.x, 0.0f});
-    s->q_des = hf_q_mul(q_yaw, q_tilt);
+    /* b3 = hf_q_rotate_inv(q_yaw, f / |f|) and q_des = hf_q_mul(q_yaw, q_tilt) for q_yaw = (cy, 0, 0,
+     * sy) and q_tilt's zero z, with the products of the zero components left out: the same values
+     * (a zero result may differ in its sign only; v.z > 0, so the rotation keeps it) */
+    const hf_vec3_t v = hf_v3_scale(f, 1.0f / hf_v3_norm(f));
+    const float tx = 2.0f * (sy * v.y), ty = 2.0f * -(sy * v.x); /* t = 2 u x v, u = (0, 0, -sy) */
+    const hf_vec3_t b3 = hf_v3((v.x + tx * cy) + sy * ty, (v.y + ty * cy) - sy * tx, v.z);
+    const hf_quat_t qt = hf_q_normalize((hf_quat_t){1.0f + b3.z, -b3.y, b3.x, 0.0f});
+    s->q_des = (hf_quat_t){cy * qt.w, cy * qt.x - sy * qt.y, cy * qt.y + sy * qt.x, sy * qt.w};
 }
