@@ -120,7 +120,10 @@ class PositionControl:
         # desired attitude: yaw about world z, then the shortest tilt taking e_z to f (yaw frame)
         sy, cy = m.sincos(0.5 * sp.yaw_rad)
         self.yaw_sp_rad, self.sin_half_yaw, self.cos_half_yaw = sp.yaw_rad, sy, cy
-        q_yaw = (cy, 0.0, 0.0, sy)
-        b3 = m.q_rotate_inv(q_yaw, m.v3_scale(f, m.div(1.0, m.v3_norm(f))))
-        q_tilt = m.q_normalize((1.0 + b3[2], -b3[1], b3[0], 0.0))
-        self.q_des = m.q_mul(q_yaw, q_tilt)
+        # q_rotate_inv(q_yaw, f/|f|) and q_mul(q_yaw, q_tilt) for q_yaw = (cy, 0, 0, sy) and q_tilt's
+        # zero z, the products of zero components left out, as firmware/src/control/position.c does
+        v = m.v3_scale(f, m.div(1.0, m.v3_norm(f)))
+        tx, ty = 2.0 * (sy * v[1]), 2.0 * -(sy * v[0])
+        b3 = ((v[0] + tx * cy) + sy * ty, (v[1] + ty * cy) - sy * tx, v[2])
+        qt = m.q_normalize((1.0 + b3[2], -b3[1], b3[0], 0.0))
+        self.q_des = (cy * qt[0], cy * qt[1] - sy * qt[2], cy * qt[2] + sy * qt[1], sy * qt[0])
