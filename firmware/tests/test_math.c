@@ -1,5 +1,6 @@
 /* hf_math: our float routines against libm in double, and the quaternion algebra. */
 #include <math.h>
+#include <stdint.h>
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -81,8 +82,40 @@ static void test_quaternions(void) {
     CHECK(z.w == 1.0f);
 }
 
+/* The folded helpers (hf_q_body_x_in_world, hf_q_body_y_in_world; the finiteness sums) are the
+ * generic operations with the products of zeros left out, so on any quaternion they must give
+ * hf_q_rotate's float32 values exactly (bound: 0 ulp; only a zero result may differ in its sign,
+ * which == ignores), and the sums must flag exactly the values hf_isfinitef flags. */
+static void test_folded_helpers(void) {
+    uint32_t seed = 12345u;
+    int mismatches = 0;
+    for (int i = 0; i < 20000; ++i) {
+        float c[4];
+        for (int k = 0; k < 4; ++k) {
+            seed = seed * 1664525u + 1013904223u;
+            c[k] = (float)(int32_t)(seed >> 8) * (1.0f / 8388608.0f) - 1.0f;
+        }
+        if (i % 7 == 0) c[i % 4] = 0.0f; /* exact zeros: the cases where signs of zero could matter */
+        hf_quat_t q = hf_q_normalize((hf_quat_t){c[0], c[1], c[2], c[3]});
+        hf_vec3_t a = hf_q_rotate(q, hf_v3(1.0f, 0.0f, 0.0f)), b = hf_q_body_x_in_world(q);
+        hf_vec3_t d = hf_q_rotate(q, hf_v3(0.0f, 1.0f, 0.0f)), e = hf_q_body_y_in_world(q);
+        if (a.x != b.x || a.y != b.y || a.z != b.z || d.x != e.x || d.y != e.y || d.z != e.z) mismatches++;
+    }
+    CHECK(mismatches == 0);
+    const float bad[3] = {NAN, INFINITY, -INFINITY};
+    for (int k = 0; k < 3; ++k) {
+        CHECK(!hf_q_isfinite((hf_quat_t){1.0f, 0.0f, bad[k], 0.0f}));
+        CHECK(!hf_v3_isfinite(hf_v3(0.0f, 0.0f, bad[k])));
+        /* +inf and -inf together: their sum would be NaN too, but each x - x already is */
+        CHECK(!(hf_fin_d(bad[k]) + hf_fin_d(1.0f) == 0.0f));
+    }
+    CHECK(hf_q_isfinite((hf_quat_t){3e38f, -3e38f, 3e38f, 1e-45f})); /* large finite values: no overflow */
+    CHECK(hf_v3_isfinite(hf_v3(3e38f, 3e38f, 3e38f)));
+}
+
 int main(void) {
     RUN_TEST(test_sin_cos_atan2_asin);
     RUN_TEST(test_quaternions);
+    RUN_TEST(test_folded_helpers);
     return hf_test_finish();
 }

@@ -109,6 +109,17 @@ static inline hf_vec3_t hf_q_rotate(hf_quat_t q, hf_vec3_t v) {
     return hf_v3_add(hf_v3_add(v, hf_v3_scale(t, q.w)), hf_v3_cross(u, t));
 }
 static inline hf_vec3_t hf_q_rotate_inv(hf_quat_t q, hf_vec3_t v) { return hf_q_rotate(hf_q_conj(q), v); }
+/* hf_q_rotate(q, e_x) and hf_q_rotate(q, e_y) (the body x and y axes in the world frame) with the
+ * products of the unit vector's zeros left out: the same operations on the other terms in the same
+ * order, so the same values (a zero result may differ in its sign only). t = 2 u x e. */
+static inline hf_vec3_t hf_q_body_x_in_world(hf_quat_t q) {
+    const float ty = q.z * 2.0f, tz = -q.y * 2.0f;
+    return hf_v3(1.0f + (q.y * tz - q.z * ty), ty * q.w - q.x * tz, tz * q.w + q.x * ty);
+}
+static inline hf_vec3_t hf_q_body_y_in_world(hf_quat_t q) {
+    const float tx = -q.z * 2.0f, tz = q.x * 2.0f;
+    return hf_v3(tx * q.w + q.y * tz, 1.0f + (q.z * tx - q.x * tz), tz * q.w - q.y * tx);
+}
 /* Row 3 of the rotation matrix: the world z axis seen in the body frame (body "up"),
  * and column 3: the body z axis in the world frame. R33 = cos(tilt). */
 static inline hf_vec3_t hf_q_world_up_in_body(hf_quat_t q) {

@@ -168,8 +168,8 @@ bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_
         return false;
     }
     /* rows of R^T: body x and y axes expressed in the world frame */
-    hf_vec3_t bx = hf_q_rotate(q, hf_v3(1.0f, 0.0f, 0.0f));
-    hf_vec3_t by = hf_q_rotate(q, hf_v3(0.0f, 1.0f, 0.0f));
+    hf_vec3_t bx = hf_q_body_x_in_world(q); /* hf_q_rotate(q, e_x), its zero products left out */
+    hf_vec3_t by = hf_q_body_y_in_world(q);
     if (has_bias(s)) { /* the heading frame of the bias: the body x axis, levelled */
         const float n2 = bx.x * bx.x + bx.y * bx.y;
         if (n2 > 0.01f) {

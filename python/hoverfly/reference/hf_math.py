@@ -242,6 +242,20 @@ def q_world_up_in_body(q: Quat) -> Vec3:
     return (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z)
 
 
+def q_body_x_in_world(q: Quat) -> Vec3:
+    """q_rotate(q, e_x) with the zero products left out (firmware hf_q_body_x_in_world)."""
+    w, x, y, z = q
+    ty, tz = z * 2.0, -y * 2.0
+    return (1.0 + (y * tz - z * ty), ty * w - x * tz, tz * w + x * ty)
+
+
+def q_body_y_in_world(q: Quat) -> Vec3:
+    """q_rotate(q, e_y) with the zero products left out (firmware hf_q_body_y_in_world)."""
+    w, x, y, z = q
+    tx, tz = -z * 2.0, x * 2.0
+    return (tx * w + y * tz, 1.0 + (z * tx - x * tz), tz * w - y * tx)
+
+
 def q_body_z_in_world(q: Quat) -> Vec3:
     """Column 3 of R: body z in the world frame; its z component is R33 = cos(tilt)."""
     w, x, y, z = q

@@ -118,8 +118,8 @@ class Lateral:
             self.rejected += 1
             return False
         # rows of R^T: body x and y axes expressed in the world frame
-        bx = m.q_rotate(q, (1.0, 0.0, 0.0))
-        by = m.q_rotate(q, (0.0, 1.0, 0.0))
+        bx = m.q_body_x_in_world(q)
+        by = m.q_body_y_in_world(q)
         if self._has_bias():  # the heading frame of the bias: the body x axis, levelled
             n2 = bx[0] * bx[0] + bx[1] * bx[1]
             if n2 > 0.01:
