@@ -371,6 +371,7 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
                                   hf_v3(p->cal.torque_trim_nm[0], p->cal.torque_trim_nm[1], p->cal.torque_trim_nm[2]));
         HF_STAGE(HF_STAGE_ALLOCATION);
         hf_allocate_update(&f->alloc, f->pos_ctl.thrust_n, tau);
+        #pragma GCC unroll 4
         for (int i = 0; i < HF_NUM_MODULES; ++i) lift[i] = f->alloc.lift_n[i];
         if (mode == HF_MODE_TAKEOFF && !f->cmd.airborne && f->tof_meas.status == HF_TOF_OK &&
             f->tof_meas.z_m > f->cmd.ground_z_m + p->commander.liftoff_m &&
@@ -404,6 +405,7 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
     /* --- outputs: finite and in range, whatever happened above --- */
     float amp_max = 0.5f * p->drive.max_peak_v;
     if (!(amp_max > 0.0f) || !hf_isfinitef(amp_max)) amp_max = 0.0f;
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         float a = enabled ? hf_clampf(f->drive.amplitude_v[i], 0.0f, amp_max) : 0.0f;
         out->amplitude_v[i] = a;

@@ -218,6 +218,7 @@ static void traj_setpoint(hf_commander_t *s) {
 static void goto_setpoint(hf_commander_t *s) {
     const hf_command_t *c = &s->traj;
     float dist2 = 0.0f;
+    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         float d = c->target_m[i] - s->start_m[i];
         dist2 += d * d;
@@ -227,6 +228,7 @@ static void goto_setpoint(hf_commander_t *s) {
     if (dur < 0.5f) dur = 0.5f;
     float sm, dsm, ddsm;
     hf_min_jerk(s->t_activity_s / dur, &sm, &dsm, &ddsm);
+    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         float d = c->target_m[i] - s->start_m[i];
         s->sp.pos_m[i] = s->start_m[i] + d * sm;

@@ -20,6 +20,7 @@ void hf_allocate_params_default(hf_allocate_params_t *p) {
 }
 
 static void build_m(const hf_allocate_params_t *p, float M[4][HF_NUM_MODULES]) {
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         M[0][i] = 1.0f;
         M[1][i] = p->module_y_m[i];
@@ -32,6 +33,7 @@ void hf_allocate_forward(const hf_allocate_params_t *p, const float lift[HF_NUM_
     /* M L row by row (build_m's rows, read from the parameters directly: the same products in the
      * same order, without copying M every tick) */
     float t = 0.0f, tx = 0.0f, ty = 0.0f, tz = 0.0f;
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         t += 1.0f * lift[i];
         tx += p->module_y_m[i] * lift[i];
@@ -112,6 +114,7 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
         return;
     }
     float rp[HF_NUM_MODULES], yaw[HF_NUM_MODULES], base[HF_NUM_MODULES];
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         rp[i] = s->Minv[i][1] * tau.x + s->Minv[i][2] * tau.y;
         yaw[i] = s->Minv[i][3] * tau.z;
@@ -130,6 +133,7 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
         alpha = a0;
         s->saturation |= 2u;
     }
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = alpha * rp[i];
     if (alpha < 1.0f) collective_interval(s, base, &lo, &hi); /* alpha = 1: base == rp, as computed */
     /* 2. then the collective, moved to the nearest feasible value */
@@ -138,9 +142,11 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
         t = t < lo ? lo : hi;
         s->saturation |= 1u;
     }
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] += t * s->Minv[i][0];
     /* 3. yaw into what is left */
     float beta = 1.0f;
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         float lim = 1.0f;
         if (yaw[i] > 0.0f) lim = (s->p.max_lift_n - base[i]) / yaw[i];
@@ -149,6 +155,7 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
     }
     if (beta < 1.0f) s->saturation |= 4u;
     if (beta < 0.0f) beta = 0.0f;
+    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i)
         s->lift_n[i] = hf_clampf(base[i] + beta * yaw[i], s->p.min_lift_n, s->p.max_lift_n);
     hf_allocate_forward(&s->p, s->lift_n, s->achieved);

@@ -68,6 +68,7 @@ void hf_drive_update(hf_drive_t *s, const hf_calibration_t *cal, const float lif
     const float two_pi = 2.0f * HF_PI;
     const float amp_max = 0.5f * s->p.max_peak_v;
     if (!enabled) {
+        #pragma GCC unroll 4
         for (int i = 0; i < HF_NUM_MODULES; ++i) { /* a cut is immediate, never slewed */
             s->amplitude_v[i] = 0.0f;
             s->offset_v[i] = 0.0f;

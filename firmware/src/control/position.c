@@ -39,6 +39,7 @@ static bool same_bits(float a, float b) {
 }
 
 void hf_position_control_reset(hf_position_control_t *s) {
+    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         s->integral[i] = 0.0f;
         s->acc_des_ms2[i] = 0.0f;
@@ -51,18 +52,21 @@ void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *s
                                 hf_quat_t q, bool lateral, bool integrate, float dt) {
     const hf_position_control_params_t *p = &s->p;
     float e[3], ev[3];
+    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         e[i] = sp->pos_m[i] - nav->pos_m[i];
         ev[i] = sp->vel_ms[i] - nav->vel_ms[i];
     }
     /* conditional integration: only in flight and not while the last output saturated */
     if (integrate && !s->saturated) {
+        #pragma GCC unroll 2
         for (int i = 0; i < 2; ++i)
             s->integral[i] = hf_clampf(s->integral[i] + p->ki_xy * e[i] * dt, -p->i_limit_xy_ms2, p->i_limit_xy_ms2);
         s->integral[2] = hf_clampf(s->integral[2] + p->ki_z * e[2] * dt, -p->i_limit_z_ms2, p->i_limit_z_ms2);
     }
     float a[3];
     if (lateral) {
+        #pragma GCC unroll 2
         for (int i = 0; i < 2; ++i)
             a[i] = sp->acc_ms2[i] + p->kp_xy * e[i] + p->kd_xy * ev[i] + s->integral[i] + p->drag_per_s * sp->vel_ms[i];
     } else {
@@ -84,6 +88,7 @@ void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *s
         a[2] = hf_clampf(a[2], -p->max_accel_z_ms2, p->max_accel_z_ms2);
         sat = true;
     }
+    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) s->acc_des_ms2[i] = a[i];
     hf_vec3_t f = hf_v3(a[0], a[1], a[2] + HF_GRAVITY_MS2);
     if (f.z < 0.1f * HF_GRAVITY_MS2) { /* never ask to fly upside down */

@@ -561,8 +561,10 @@ static uint32_t dg(uint32_t h, uint32_t w) { return h * DIGEST_MUL + w; }
 /* Outputs and the main estimates of the tick (replay.py: digest_words). */
 static uint32_t digest_tick(uint32_t h, const hf_flight_t *f, const hf_output_t *o) {
     if (o) {
+        #pragma GCC unroll 4
         for (int i = 0; i < HF_NUM_MODULES; ++i) h = dg(h, fbits(o->amplitude_v[i]));
         h = dg(h, fbits(o->phase_rad));
+        #pragma GCC unroll 4
         for (int i = 0; i < HF_NUM_MODULES; ++i) h = dg(h, fbits(o->lift_n[i]));
         h = dg(h, (uint32_t)o->mode | ((uint32_t)o->fault << 8) | ((uint32_t)(o->drive_enabled ? 1u : 0u) << 16));
     }
