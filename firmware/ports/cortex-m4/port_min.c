@@ -42,16 +42,16 @@ void hf_port_exit(int code) {
     }
 }
 
-void hf_port_fault(void) {
+HF_COLD void hf_port_fault(void) {
     semihost(0x04, "hf_m4_min: FAULT\n");
     hf_port_exit(3);
 }
 
-static char *put_text(char *p, const char *s) {
+HF_COLD static char *put_text(char *p, const char *s) {
     while (*s) *p++ = *s++;
     return p;
 }
-static char *put_u32(char *p, uint32_t v) {
+HF_COLD static char *put_u32(char *p, uint32_t v) {
     char tmp[10];
     int n = 0;
     do {
@@ -63,7 +63,7 @@ static char *put_u32(char *p, uint32_t v) {
 }
 
 /* ---- port.h ------------------------------------------------------------------------------- */
-void hf_port_init(void) {
+HF_COLD void hf_port_init(void) {
     cm4_systick_start();
     g_stream = (const uint8_t *)(uintptr_t)STREAM_ADDR;
     if (memcmp(g_stream, STREAM_MAGIC, 4) != 0 || rd32(g_stream + 4) != FMT_VERSION ||
@@ -101,7 +101,7 @@ void hf_port_storage_write(void *ctx, const uint8_t *data, size_t n) {
 }
 uint32_t hf_port_cycles(void) { return SYST_MASK - SYST_CVR; }
 
-static uint32_t stack_used_bytes(void) {
+HF_COLD static uint32_t stack_used_bytes(void) {
     const uint32_t *lo = (const uint32_t *)((uintptr_t)&_estack - (uintptr_t)&_stack_size);
     const uint32_t *hi = (const uint32_t *)(uintptr_t)&_estack;
     const uint32_t *p = lo;

@@ -20,7 +20,6 @@ void hf_allocate_params_default(hf_allocate_params_t *p) {
 }
 
 static void build_m(const hf_allocate_params_t *p, float M[4][HF_NUM_MODULES]) {
-    #pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         M[0][i] = 1.0f;
         M[1][i] = p->module_y_m[i];
@@ -96,14 +95,16 @@ HF_COLD bool hf_allocate_init(hf_allocate_t *s, const hf_allocate_params_t *p) {
 
 /* Feasible collective interval [lo, hi] for lifts base + t u (u > 0). */
 static void collective_interval(const hf_allocate_t *s, const float base[HF_NUM_MODULES], float *lo, float *hi) {
-    *lo = -1e30f;
-    *hi = 1e30f;
+    float lo_ = -1e30f, hi_ = 1e30f;
+#pragma GCC unroll 4
     for (int i = 0; i < HF_NUM_MODULES; ++i) {
         float u = s->Minv[i][0];
         float l = (s->p.min_lift_n - base[i]) / u, h = (s->p.max_lift_n - base[i]) / u;
-        if (l > *lo) *lo = l;
-        if (h < *hi) *hi = h;
+        if (l > lo_) lo_ = l;
+        if (h < hi_) hi_ = h;
     }
+    *lo = lo_;
+    *hi = hi_;
 }
 
 void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
