@@ -365,7 +365,7 @@ void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *co
         const float yr = f->cmd.sp.yaw_rate_rads;
         uint32_t yr_bits;
         memcpy(&yr_bits, &yr, sizeof yr_bits);
-        hf_vec3_t w_des = yr_bits == 0u ? hf_v3(0.0f, 0.0f, 0.0f) : hf_q_rotate_inv(f->q_thrust, hf_v3(0.0f, 0.0f, yr));
+        hf_vec3_t w_des = yr_bits == 0u ? hf_v3(0.0f, 0.0f, 0.0f) : hf_q_rotate_inv_z(f->q_thrust, yr);
         hf_attitude_control_update(&f->att_ctl, f->q_thrust, f->att.rate_rads, f->pos_ctl.q_des, w_des);
         hf_vec3_t tau = hf_v3_add(f->att_ctl.torque_nm,
                                   hf_v3(p->cal.torque_trim_nm[0], p->cal.torque_trim_nm[1], p->cal.torque_trim_nm[2]));

@@ -82,7 +82,7 @@ static void test_quaternions(void) {
     CHECK(z.w == 1.0f);
 }
 
-/* The folded helpers (hf_q_body_x_in_world, hf_q_body_y_in_world; the finiteness sums) are the
+/* The folded helpers (hf_q_body_x_in_world, hf_q_body_y_in_world, hf_q_rotate_inv_z; the finiteness sums) are the
  * generic operations with the products of zeros left out, so on any quaternion they must give
  * hf_q_rotate's float32 values exactly (bound: 0 ulp; only a zero result may differ in its sign,
  * which == ignores), and the sums must flag exactly the values hf_isfinitef flags. */
@@ -100,6 +100,9 @@ static void test_folded_helpers(void) {
         hf_vec3_t a = hf_q_rotate(q, hf_v3(1.0f, 0.0f, 0.0f)), b = hf_q_body_x_in_world(q);
         hf_vec3_t d = hf_q_rotate(q, hf_v3(0.0f, 1.0f, 0.0f)), e = hf_q_body_y_in_world(q);
         if (a.x != b.x || a.y != b.y || a.z != b.z || d.x != e.x || d.y != e.y || d.z != e.z) mismatches++;
+        const float vz = c[(i + 1) % 4] * 3.0f;
+        hf_vec3_t g = hf_q_rotate_inv(q, hf_v3(0.0f, 0.0f, vz)), h = hf_q_rotate_inv_z(q, vz);
+        if (g.x != h.x || g.y != h.y || g.z != h.z) mismatches++;
     }
     CHECK(mismatches == 0);
     const float bad[3] = {NAN, INFINITY, -INFINITY};

@@ -120,6 +120,12 @@ static inline hf_vec3_t hf_q_body_y_in_world(hf_quat_t q) {
     const float tx = -q.z * 2.0f, tz = q.x * 2.0f;
     return hf_v3(tx * q.w + q.y * tz, 1.0f + (q.z * tx - q.x * tz), tz * q.w - q.y * tx);
 }
+/* hf_q_rotate_inv(q, (0, 0, vz)) the same way: u = -(x, y, z), t = 2 u x (0, 0, vz). */
+static inline hf_vec3_t hf_q_rotate_inv_z(hf_quat_t q, float vz) {
+    const float ux = -q.x, uy = -q.y, uz = -q.z;
+    const float tx = (uy * vz) * 2.0f, ty = -(ux * vz) * 2.0f;
+    return hf_v3(tx * q.w - uz * ty, ty * q.w + uz * tx, vz + (ux * ty - uy * tx));
+}
 /* Row 3 of the rotation matrix: the world z axis seen in the body frame (body "up"),
  * and column 3: the body z axis in the world frame. R33 = cos(tilt). */
 static inline hf_vec3_t hf_q_world_up_in_body(hf_quat_t q) {

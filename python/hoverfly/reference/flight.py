@@ -403,7 +403,7 @@ class Flight:
             lateral = self.cmd.lateral_engaged
             integrate = lateral and mode != MODE_LANDING
             self.pos_ctl.update(self.cmd.sp, nav, self.q_thrust, lateral, integrate, dt)
-            w_des = m.q_rotate_inv(self.q_thrust, (0.0, 0.0, self.cmd.sp.yaw_rate_rads))
+            w_des = m.q_rotate_inv_z(self.q_thrust, self.cmd.sp.yaw_rate_rads)
             self.att_ctl.update(self.q_thrust, self.att.rate_rads, self.pos_ctl.q_des, w_des)
             tau = m.v3_add(self.att_ctl.torque_nm, tuple(p.cal.torque_trim_nm))
             self.alloc.update(self.pos_ctl.thrust_n, tau)

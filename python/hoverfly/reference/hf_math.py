@@ -256,6 +256,14 @@ def q_body_y_in_world(q: Quat) -> Vec3:
     return (tx * w + y * tz, 1.0 + (z * tx - x * tz), tz * w - y * tx)
 
 
+def q_rotate_inv_z(q: Quat, vz: float) -> Vec3:
+    """q_rotate_inv(q, (0, 0, vz)) with the zero products left out (firmware hf_q_rotate_inv_z)."""
+    w, x, y, z = q
+    ux, uy, uz = -x, -y, -z
+    tx, ty = (uy * vz) * 2.0, -(ux * vz) * 2.0
+    return (tx * w - uz * ty, ty * w + uz * tx, vz + (ux * ty - uy * tx))
+
+
 def q_body_z_in_world(q: Quat) -> Vec3:
     """Column 3 of R: body z in the world frame; its z component is R33 = cos(tilt)."""
     w, x, y, z = q
