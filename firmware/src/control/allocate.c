@@ -107,6 +107,22 @@ static void collective_interval(const hf_allocate_t *s, const float base[HF_NUM_
     *hi = hi_;
 }
 
+/* Roll/pitch saturates: the largest alpha (< 1) for which base = alpha rp leaves a feasible
+ * collective, by bisection (feasibility is monotone in alpha); base and [lo, hi] for it. Rare:
+ * out of line and optimised for size (HF_COLD), the same arithmetic. */
+HF_COLD __attribute__((noinline)) static void rp_bisect(const hf_allocate_t *s, const float rp[HF_NUM_MODULES],
+                                                        float base[HF_NUM_MODULES], float *lo, float *hi) {
+    float a0 = 0.0f, a1 = 1.0f;
+    for (int it = 0; it < 20; ++it) {
+        float am = 0.5f * (a0 + a1);
+        for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = am * rp[i];
+        collective_interval(s, base, lo, hi);
+        if (*lo <= *hi) a0 = am; else a1 = am;
+    }
+    for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = a0 * rp[i]; /* a0 < 1 */
+    collective_interval(s, base, lo, hi);
+}
+
 void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
     s->saturation = 0;
     if (!s->ok || !(hf_fin_d(thrust) + hf_v3_fin_d(tau) == 0.0f)) { /* all finite */
@@ -120,23 +136,16 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
         rp[i] = s->Minv[i][1] * tau.x + s->Minv[i][2] * tau.y;
         yaw[i] = s->Minv[i][3] * tau.z;
     }
-    /* 1. roll/pitch first: the largest fraction alpha of it that some collective can carry */
-    float lo, hi, alpha = 1.0f;
+    /* 1. roll/pitch first: the largest fraction alpha of it that some collective can carry
+     * (alpha = 1: base = 1 * rp = rp, and its interval is the one just computed) */
+    float lo, hi;
+    const float *b0 = rp;
     collective_interval(s, rp, &lo, &hi);
     if (lo > hi) {
-        float a0 = 0.0f, a1 = 1.0f; /* feasibility is monotone in alpha: bisect */
-        for (int it = 0; it < 20; ++it) {
-            float am = 0.5f * (a0 + a1);
-            for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = am * rp[i];
-            collective_interval(s, base, &lo, &hi);
-            if (lo <= hi) a0 = am; else a1 = am;
-        }
-        alpha = a0;
+        rp_bisect(s, rp, base, &lo, &hi);
+        b0 = base;
         s->saturation |= 2u;
     }
-    #pragma GCC unroll 4
-    for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = alpha * rp[i];
-    if (alpha < 1.0f) collective_interval(s, base, &lo, &hi); /* alpha = 1: base == rp, as computed */
     /* 2. then the collective, moved to the nearest feasible value */
     float t = thrust;
     if (t < lo || t > hi) {
@@ -144,7 +153,7 @@ void hf_allocate_update(hf_allocate_t *s, float thrust, hf_vec3_t tau) {
         s->saturation |= 1u;
     }
     #pragma GCC unroll 4
-    for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] += t * s->Minv[i][0];
+    for (int i = 0; i < HF_NUM_MODULES; ++i) base[i] = b0[i] + t * s->Minv[i][0];
     /* 3. yaw into what is left */
     float beta = 1.0f;
     #pragma GCC unroll 4
