@@ -26,7 +26,7 @@ from typing import Optional
 import numpy as np
 
 MAGIC = b"HR"
-VERSION = 1
+VERSION = 2  # recorder.h HF_REC_VERSION (2: the hf_flight_t layout of snapshots changed)
 T_PARAMS, T_DATA, T_SNAPSHOT, T_END = 1, 2, 3, 4
 TYPE_NAMES = {T_PARAMS: "PARAMS", T_DATA: "DATA", T_SNAPSHOT: "SNAPSHOT", T_END: "END"}
 STATE_BYTES = 56

@@ -109,6 +109,9 @@ typedef struct {
     float t_activity_s;       /* time since the current activity started (from the tick clock) */
     float traj_phase;         /* figure8/circle phase (rad) */
     float start_m[3], start_yaw_rad; /* where the activity started */
+    /* a goto's duration and yaw change, from its start and target: set when it starts (they are
+     * constant while it runs; goto_setpoint used to recompute them every tick) */
+    float goto_dur_s, goto_dyaw_rad;
     float ground_z_m;         /* height reading at rest on the ground */
     float since_fresh_s;      /* time since the last fresh command (from the tick clock) */
     uint32_t now_us;          /* the tick clock; timers are differences of it, never float sums */

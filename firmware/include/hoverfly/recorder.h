@@ -41,7 +41,7 @@
 
 #include "hoverfly/flight.h"
 
-#define HF_REC_VERSION 1u
+#define HF_REC_VERSION 2u /* 2: hf_flight_t's field order and the commander's goto fields (snapshots are raw hf_flight_t) */
 #define HF_REC_PARAMS 1u
 #define HF_REC_DATA 2u
 #define HF_REC_SNAPSHOT 3u

@@ -247,7 +247,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, F, cmd.traj.traj_transition_s) X(T, F, cmd.traj.traj_yaw_per_rev)                         \
     X(T, FA, cmd.traj.rate)                                                                        \
     X(T, F, cmd.t_activity_s) X(T, F, cmd.traj_phase) X(T, FA, cmd.start_m)                        \
-    X(T, F, cmd.start_yaw_rad) X(T, F, cmd.ground_z_m) X(T, F, cmd.since_fresh_s)                  \
+    X(T, F, cmd.start_yaw_rad) X(T, F, cmd.goto_dur_s) X(T, F, cmd.goto_dyaw_rad) X(T, F, cmd.ground_z_m) X(T, F, cmd.since_fresh_s)                  \
     X(T, U32, cmd.now_us) X(T, U32, cmd.activity_start_us) X(T, U32, cmd.last_fresh_us)           \
     X(T, B, cmd.has_time)                                                                          \
     X(T, F, cmd.land_timer_s) X(T, FA, cmd.operator_rate) X(T, B, cmd.lateral_engaged)             \

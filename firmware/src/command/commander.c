@@ -83,6 +83,8 @@ HF_COLD __attribute__((noinline)) static void start_landing(hf_commander_t *s) {
     s->sp.yaw_rate_rads = 0.0f;
 }
 
+static void goto_plan(hf_commander_t *s);
+
 HF_COLD __attribute__((noinline)) static void handle_request(hf_commander_t *s, const hf_command_t *c, const hf_nav_t *nav) {
     switch (c->request) {
     case HF_REQ_DISARM: hf_commander_disarm(s); break;
@@ -118,6 +120,7 @@ HF_COLD __attribute__((noinline)) static void handle_request(hf_commander_t *s, 
         if (s->mode == HF_MODE_FLYING) {
             start_activity(s, c->request);
             s->traj = *c;
+            if (c->request == HF_REQ_GOTO) goto_plan(s);
         }
         break;
     case HF_REQ_OPERATOR:
@@ -215,10 +218,11 @@ static void traj_setpoint(hf_commander_t *s) {
     }
 }
 
-static void goto_setpoint(hf_commander_t *s) {
+/* The goto's constants, from its start (start_activity) and target (traj): hf_commander_t.goto_dur_s
+ * and goto_dyaw_rad, as goto_setpoint computed them every tick before. */
+static void goto_plan(hf_commander_t *s) {
     const hf_command_t *c = &s->traj;
     float dist2 = 0.0f;
-    #pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         float d = c->target_m[i] - s->start_m[i];
         dist2 += d * d;
@@ -226,16 +230,22 @@ static void goto_setpoint(hf_commander_t *s) {
     float speed = s->p.goto_speed_ms > 0.01f ? s->p.goto_speed_ms : 0.01f;
     float dur = hf_sqrtf(dist2) / speed;
     if (dur < 0.5f) dur = 0.5f;
+    s->goto_dur_s = dur;
+    s->goto_dyaw_rad = hf_wrap_pi(c->target_yaw_rad - s->start_yaw_rad);
+}
+
+static void goto_setpoint(hf_commander_t *s) {
+    const hf_command_t *c = &s->traj;
+    const float dur = s->goto_dur_s, dyaw = s->goto_dyaw_rad;
     float sm, dsm, ddsm;
     hf_min_jerk(s->t_activity_s / dur, &sm, &dsm, &ddsm);
-    #pragma GCC unroll 3
+#pragma GCC unroll 3
     for (int i = 0; i < 3; ++i) {
         float d = c->target_m[i] - s->start_m[i];
         s->sp.pos_m[i] = s->start_m[i] + d * sm;
         s->sp.vel_ms[i] = d * dsm / dur;
         s->sp.acc_ms2[i] = d * ddsm / (dur * dur);
     }
-    float dyaw = hf_wrap_pi(c->target_yaw_rad - s->start_yaw_rad);
     s->sp.yaw_rad = hf_wrap_pi(s->start_yaw_rad + dyaw * sm);
     s->sp.yaw_rate_rads = dyaw * dsm / dur;
     if (s->t_activity_s >= dur) {

@@ -125,6 +125,8 @@ class Commander:
     traj_phase: float = 0.0
     start_m: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     start_yaw_rad: float = 0.0
+    goto_dur_s: float = 0.0
+    goto_dyaw_rad: float = 0.0
     ground_z_m: float = 0.0
     since_fresh_s: float = 0.0
     now_us: int = 0
@@ -206,6 +208,8 @@ class Commander:
             if self.mode == MODE_FLYING:
                 self._start_activity(req)
                 self.traj = c.copy()
+                if req == REQ_GOTO:
+                    self._goto_plan()
         elif req == REQ_OPERATOR:
             if self.mode == MODE_FLYING:
                 if self.activity != REQ_OPERATOR:
@@ -257,7 +261,8 @@ class Commander:
             sp.yaw_rad = m.wrap_pi(self.start_yaw_rad + c.traj_yaw_per_rev * phi)
             sp.yaw_rate_rads = c.traj_yaw_per_rev * dphi
 
-    def _goto_setpoint(self) -> None:
+    def _goto_plan(self) -> None:
+        # the goto's constants, set when it starts (firmware goto_plan)
         c = self.traj
         dist2 = 0.0
         for i in range(3):
@@ -267,13 +272,18 @@ class Commander:
         dur = m.sqrt(dist2) / speed
         if dur < 0.5:
             dur = 0.5
+        self.goto_dur_s = dur
+        self.goto_dyaw_rad = m.wrap_pi(c.target_yaw_rad - self.start_yaw_rad)
+
+    def _goto_setpoint(self) -> None:
+        c = self.traj
+        dur, dyaw = self.goto_dur_s, self.goto_dyaw_rad
         sm, dsm, ddsm = min_jerk(self.t_activity_s / dur)
         for i in range(3):
             d = c.target_m[i] - self.start_m[i]
             self.sp.pos_m[i] = self.start_m[i] + d * sm
             self.sp.vel_ms[i] = d * dsm / dur
             self.sp.acc_ms2[i] = d * ddsm / (dur * dur)
-        dyaw = m.wrap_pi(c.target_yaw_rad - self.start_yaw_rad)
         self.sp.yaw_rad = m.wrap_pi(self.start_yaw_rad + dyaw * sm)
         self.sp.yaw_rate_rads = dyaw * dsm / dur
         if self.t_activity_s >= dur:
