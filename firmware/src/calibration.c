@@ -19,7 +19,7 @@ static const float default_table_v[HF_LIFT_TABLE_POINTS] = {400.0f, 500.0f, 600.
 static const float default_table_mg[HF_LIFT_TABLE_POINTS] = {0.0f,   45.0f,  120.0f, 215.0f,
                                                              325.0f, 445.0f, 520.0f, 600.0f};
 
-void hf_calibration_default(hf_calibration_t *cal) {
+HF_COLD void hf_calibration_default(hf_calibration_t *cal) {
     memset(cal, 0, sizeof(*cal));
     for (int m = 0; m < HF_NUM_MODULES; ++m) {
         for (int i = 0; i < HF_LIFT_TABLE_POINTS; ++i) {

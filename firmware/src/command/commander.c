@@ -5,7 +5,7 @@
 
 #include "hoverfly/hf_math.h"
 
-void hf_commander_params_default(hf_commander_params_t *p) {
+HF_COLD void hf_commander_params_default(hf_commander_params_t *p) {
     p->takeoff_height_m = 0.05f;  /* the paper's 5 cm hover */
     p->takeoff_s = 1.0f;
     p->lateral_engage_m = 0.003f; /* 3 mm off the gear: engage early, a mismatched robot tips fast */
@@ -43,7 +43,7 @@ static void sp_hold_at(hf_setpoint_t *sp, const float pos[3], float yaw) {
     sp->yaw_rad = yaw;
 }
 
-void hf_commander_init(hf_commander_t *s, const hf_commander_params_t *p) {
+HF_COLD void hf_commander_init(hf_commander_t *s, const hf_commander_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     s->mode = HF_MODE_DISARMED;

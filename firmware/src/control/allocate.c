@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-void hf_allocate_params_default(hf_allocate_params_t *p) {
+HF_COLD void hf_allocate_params_default(hf_allocate_params_t *p) {
     /* assumption until the robot description sets them: modules 0..3 at front-left, rear-left,
      * rear-right, front-right, 11 mm from the centre on each axis; stroke planes tilted +-10 deg
      * about the radial axis, alternating, for yaw: arm = 15.6 mm * sin(10 deg) = 2.7 mm */

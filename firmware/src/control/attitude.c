@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-void hf_attitude_control_params_default(hf_attitude_control_params_t *p) {
+HF_COLD void hf_attitude_control_params_default(hf_attitude_control_params_t *p) {
     /* assumption until the robot description sets them: inertia of a ~4 cm, 1.29 g robot
      * (derived in robots/hsiao2026.toml from its mass layout) */
     p->inertia_kgm2[0] = 1.5e-7f;
@@ -20,7 +20,7 @@ void hf_attitude_control_params_default(hf_attitude_control_params_t *p) {
     p->max_yaw_torque_nm = 1e-5f;
 }
 
-void hf_attitude_control_init(hf_attitude_control_t *s, const hf_attitude_control_params_t *p) {
+HF_COLD void hf_attitude_control_init(hf_attitude_control_t *s, const hf_attitude_control_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
 }

@@ -5,18 +5,18 @@
 
 #include "hoverfly/hf_math.h"
 
-void hf_drive_params_default(hf_drive_params_t *p) {
+HF_COLD void hf_drive_params_default(hf_drive_params_t *p) {
     p->flap_hz = 330.0f;       /* paper: 330 Hz flapping */
     p->max_peak_v = 2000.0f;   /* assumption: DEA drive ceiling (offset + amplitude) */
     p->slew_v_per_s = 20000.0f;/* assumption: ~20 ms full-range swing, above the ~100 Hz DEA lag */
 }
 
-void hf_drive_init(hf_drive_t *s, const hf_drive_params_t *p) {
+HF_COLD void hf_drive_init(hf_drive_t *s, const hf_drive_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
 }
 
-void hf_drive_set_table(hf_drive_t *s, const hf_calibration_t *cal) {
+HF_COLD void hf_drive_set_table(hf_drive_t *s, const hf_calibration_t *cal) {
     s->rising = 0u;
     for (int m = 0; m < HF_NUM_MODULES; ++m) {
         const float *L = cal->lift_table_n[m];

@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-void hf_position_control_params_default(hf_position_control_params_t *p) {
+HF_COLD void hf_position_control_params_default(hf_position_control_params_t *p) {
     p->mass_kg = 1.29e-3f;    /* paper: 1.29 g with the MCU board */
     /* Gains: ours (the paper publishes none). Lateral ~3 rad/s closed-loop bandwidth, below the
      * ~30 rad/s attitude loop; vertical faster since thrust acts directly. */
@@ -22,7 +22,7 @@ void hf_position_control_params_default(hf_position_control_params_t *p) {
     p->max_thrust_n = 4.0f * 600e-6f * HF_GRAVITY_MS2; /* 4 modules x 600 mg */
 }
 
-void hf_position_control_init(hf_position_control_t *s, const hf_position_control_params_t *p) {
+HF_COLD void hf_position_control_init(hf_position_control_t *s, const hf_position_control_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     s->q_des = hf_q_identity();

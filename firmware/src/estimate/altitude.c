@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-void hf_altitude_params_default(hf_altitude_params_t *p) {
+HF_COLD void hf_altitude_params_default(hf_altitude_params_t *p) {
     p->accel_noise_ms2 = 2.0f; /* assumption: thrust-command vs real lift mismatch, ground effect,
                                   tether: ~20 % of g unmodelled vertical acceleration */
     p->gate_sigma = 0.0f;      /* paper: no gating */
@@ -28,7 +28,7 @@ void hf_altitude_reset(hf_altitude_t *s, float z_m) {
     s->valid = true;
 }
 
-void hf_altitude_init(hf_altitude_t *s, const hf_altitude_params_t *p) {
+HF_COLD void hf_altitude_init(hf_altitude_t *s, const hf_altitude_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     hf_altitude_reset(s, 0.0f);

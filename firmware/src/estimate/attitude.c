@@ -9,7 +9,7 @@
 
 #include <string.h>
 
-void hf_attitude_params_default(hf_attitude_params_t *p) {
+HF_COLD void hf_attitude_params_default(hf_attitude_params_t *p) {
     /* The paper's configuration: proportional correction only, the prior bias fixed. */
     p->kp = 1.0f;            /* rad/s per unit error: ~0.16 Hz crossover (tilt from accel below it) */
     p->ki = 0.0f;
@@ -56,7 +56,7 @@ static hf_quat_t quat_from_accel(hf_vec3_t a) {
     return hf_q_from_euler(roll, pitch, 0.0f);
 }
 
-void hf_attitude_init(hf_attitude_t *s, const hf_attitude_params_t *p, hf_vec3_t bias_prior_rads) {
+HF_COLD void hf_attitude_init(hf_attitude_t *s, const hf_attitude_params_t *p, hf_vec3_t bias_prior_rads) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     s->q = hf_q_identity();

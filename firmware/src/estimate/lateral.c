@@ -3,7 +3,7 @@
 
 #include <string.h>
 
-void hf_lateral_params_default(hf_lateral_params_t *p) {
+HF_COLD void hf_lateral_params_default(hf_lateral_params_t *p) {
     p->accel_noise_ms2 = 1.0f; /* assumption: unmodelled lateral acceleration (tilt error,
                                   module mismatch, tether) */
     p->drag_per_s = 0.0f;      /* paper: no damping model in the filter */
@@ -37,7 +37,7 @@ void hf_lateral_reset(hf_lateral_t *s, float x_m, float y_m) {
     s->valid = true;
 }
 
-void hf_lateral_init(hf_lateral_t *s, const hf_lateral_params_t *p) {
+HF_COLD void hf_lateral_init(hf_lateral_t *s, const hf_lateral_params_t *p) {
     memset(s, 0, sizeof(*s));
     s->p = *p;
     hf_lateral_reset(s, 0.0f, 0.0f);

@@ -4,7 +4,7 @@
 
 #include <string.h>
 
-void hf_gyro_history_init(hf_gyro_history_t *h) { memset(h, 0, sizeof(*h)); }
+HF_COLD void hf_gyro_history_init(hf_gyro_history_t *h) { memset(h, 0, sizeof(*h)); }
 
 void hf_gyro_history_push(hf_gyro_history_t *h, uint32_t t_us, float dt_s, hf_vec3_t rate) {
     h->head = (h->head + 1u) % HF_GYRO_HISTORY;
@@ -50,7 +50,7 @@ hf_vec3_t hf_gyro_history_integrate(const hf_gyro_history_t *h, uint32_t t_start
     return sum;
 }
 
-void hf_flow_params_default(hf_flow_params_t *p) {
+HF_COLD void hf_flow_params_default(hf_flow_params_t *p) {
     p->lever_m[0] = 0.0f;     /* assumption: camera on the bottom board under the CoM */
     p->lever_m[1] = 0.0f;
     p->lever_m[2] = -0.006f;
@@ -67,7 +67,7 @@ void hf_flow_params_default(hf_flow_params_t *p) {
     p->sat_frac = 0.0f;       /* paper configuration: no saturation model */
 }
 
-void hf_flow_trig_init(hf_flow_trig_t *t, const hf_flow_params_t *p) { t->cos_max_tilt = hf_cosf(p->max_tilt_rad); }
+HF_COLD void hf_flow_trig_init(hf_flow_trig_t *t, const hf_flow_params_t *p) { t->cos_max_tilt = hf_cosf(p->max_tilt_rad); }
 
 hf_flow_measurement_t hf_flow_measure(const hf_flow_params_t *p, const hf_flow_trig_t *trig,
                                       const hf_calibration_t *cal, int16_t dx, int16_t dy, uint8_t squal,

@@ -1,7 +1,7 @@
 /* mm_tof.c — ToF distance -> height of the body origin above the surface below (see mm_tof.h). */
 #include "hoverfly/mm_tof.h"
 
-void hf_tof_params_default(hf_tof_params_t *p) {
+HF_COLD void hf_tof_params_default(hf_tof_params_t *p) {
     p->lever_m[0] = 0.0f; /* assumption: on the bottom board under the CoM (paper Fig. 1E) */
     p->lever_m[1] = 0.0f;
     p->lever_m[2] = -0.006f; /* assumption: bottom board ~6 mm below the CoM */
@@ -15,7 +15,7 @@ void hf_tof_params_default(hf_tof_params_t *p) {
     p->noise_per_m = 0.005f;  /* assumption: noise grows with range (photon budget) */
 }
 
-void hf_tof_trig_init(hf_tof_trig_t *t, const hf_tof_params_t *p) {
+HF_COLD void hf_tof_trig_init(hf_tof_trig_t *t, const hf_tof_params_t *p) {
     t->cos_max_tilt = hf_cosf(p->max_tilt_rad);
     hf_sincosf(0.5f * p->fov_rad, &t->sin_half_fov, &t->cos_half_fov);
 }

@@ -94,7 +94,7 @@ static uint32_t fbits(float f) {
 
 /* --- configuration ------------------------------------------------------------------------ */
 
-void hf_recorder_config_default(hf_recorder_config_t *c) {
+HF_COLD void hf_recorder_config_default(hf_recorder_config_t *c) {
     memset(c, 0, sizeof(*c));
     /* assumption: an ICM-42688-class 16-bit IMU at +-2000 deg/s and +-16 g (flapping vibration
      * needs the range), a TMF8806 reporting whole millimetres */

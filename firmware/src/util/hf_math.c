@@ -122,7 +122,7 @@ hf_quat_t hf_q_from_rotvec(hf_vec3_t w) {
     return q;
 }
 
-hf_quat_t hf_q_from_euler(float roll, float pitch, float yaw) {
+HF_COLD hf_quat_t hf_q_from_euler(float roll, float pitch, float yaw) { /* init and restarts only */
     float sr, cr, sp, cp, sy, cy;
     hf_sincosf(0.5f * roll, &sr, &cr);
     hf_sincosf(0.5f * pitch, &sp, &cp);
