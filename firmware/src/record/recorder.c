@@ -668,8 +668,18 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
                 r->imu_last[c] = (int16_t)cnt[c];
                 r->hist[c][hpos] = (int16_t)cnt[c];
             }
-        } else {
+        } else if (!rawmask) { /* no escape, during the predictor choice's window (warm: season > 0) */
 #pragma GCC unroll 6
+            for (int c = 0; c < HF_REC_IMU_CH; ++c) {
+                const int32_t last = r->imu_last[c], old = r->hist[c][hpos], x = cnt[c];
+                code[1 + c] = x - ((use_season & (1u << c)) ? old : last);
+                const int32_t d1 = x - last, ds = x - old;
+                r->bs.cost_prev[c] += (uint32_t)(d1 < 0 ? -d1 : d1);
+                r->bs.cost_season[c] += (uint32_t)(ds < 0 ? -ds : ds);
+                r->imu_last[c] = (int16_t)x;
+                r->hist[c][hpos] = (int16_t)x;
+            }
+        } else {
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t last = r->imu_last[c];
                 const int32_t old = season > 0u ? r->hist[c][hpos] : last;
