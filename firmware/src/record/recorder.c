@@ -603,7 +603,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
 
     /* what is unusual about this tick */
     uint32_t flags = 0u;
-    int32_t cnt[HF_REC_IMU_CH];
+    int32_t cnt[HF_REC_IMU_CH] = {0}; /* every entry is written unless its bit in rawmask is set */
     uint32_t rawmask = 0u;
     int32_t imu_off = 0;
     if (in->imu_new) {
@@ -611,6 +611,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         imu_off = (int32_t)(in->imu_t_us - in->t_us);
         if (imu_off != r->imu_off_prev) flags |= F_IMU_OFF;
         const float ig = r->inv_gyro_lsb, lg = r->cfg.gyro_lsb_rads, ia = r->inv_acc_lsb, la = r->cfg.acc_lsb_ms2;
+#pragma GCC unroll 3
         for (int c = 0; c < 3; ++c) {
             if (!to_count(in->gyro_rads[c], ig, lg, &cnt[c])) rawmask |= 1u << c;
             if (!to_count(in->acc_ms2[c], ia, la, &cnt[3 + c])) rawmask |= 8u << c;
