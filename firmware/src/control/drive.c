@@ -75,19 +75,21 @@ void hf_drive_update(hf_drive_t *s, const hf_calibration_t *cal, const float lif
         }
     } else {
         const float step = s->p.slew_v_per_s * dt;
+        /* with amp_max > 0 a clamp to [0, amp_max] returns its own outputs unchanged: the target,
+         * once clamped, needs no second clamp (a NaN or non-positive amp_max keeps it) */
+        const bool amp_ok = amp_max > 0.0f;
         for (int i = 0; i < HF_NUM_MODULES; ++i) {
             float target = (s->rising >> i) & 1u ? lift_to_amplitude_rising(cal, i, lift[i])
                                                  : hf_lift_to_amplitude(cal, i, lift[i]);
             target = hf_clampf(target, 0.0f, amp_max); /* NaN -> 0 */
             float a = s->amplitude_v[i];
             if (target > a + step) {
-                a += step;
+                a = hf_clampf(a + step, 0.0f, amp_max);
             } else if (target < a - step) {
-                a -= step;
+                a = hf_clampf(a - step, 0.0f, amp_max);
             } else {
-                a = target;
+                a = amp_ok ? target : hf_clampf(target, 0.0f, amp_max);
             }
-            a = hf_clampf(a, 0.0f, amp_max);
             s->amplitude_v[i] = a;
             s->offset_v[i] = a; /* unipolar: 0 .. 2a */
         }
