@@ -42,6 +42,7 @@ const ParamField kParams[] = {
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),
     PF(update_period_s), PF(steer_gain), PF(arrive_m), PF(settle_tol_m), PF(settle_s),
     PF(move_timeout_s), PF(estimate_timeout_s), PF(mission_timeout_s), PF(retries),
+    PF(along_lead_fraction), PF(ramp_window_s),
 };
 #undef PF
 static_assert(sizeof(kParams) / sizeof(kParams[0]) * sizeof(float) == sizeof(hf_planner_params_t),
@@ -161,6 +162,8 @@ struct Planner {
         d["elev_m"] = double(s.elev_m);
         d["floor_elev_m"] = double(s.floor_elev_m);
         d["steps"] = int(s.steps);
+        d["ramps"] = int(s.ramps);
+        d["lead_m"] = double(s.lead_m);
         d["chords"] = int(s.chords);
         d["last_chord_m"] = double(s.line.chord_m);
         d["retries_left"] = int(s.retries_left);

@@ -59,6 +59,7 @@
 #include "hoverfly/commander.h"
 
 #define HF_PLANNER_MAX_TOF 64
+#define HF_PLANNER_RING 24    /* recent ToF ranges kept for the ramp test (0.8 s at 30 Hz) */
 
 typedef enum {
     HF_PLAN_IDLE = 0,
@@ -145,6 +146,8 @@ typedef struct {
     float estimate_timeout_s;     /* altitude invalid this long: fail (land) */
     float mission_timeout_s;      /* give up and land after this long */
     float retries;                /* re-searches / re-take-offs after losing the head */
+    float along_lead_fraction;    /* nav's lead along the way in, per metre of transit (measured) */
+    float ramp_window_s;          /* a range slide within this, from level, is a surface change */
 } hf_planner_params_t;
 
 typedef struct {
@@ -215,6 +218,12 @@ typedef struct {
     float pending_t_s;
     float elev_m;                 /* tracked surface elevation (relative; jumps at steps) */
     uint32_t steps;
+    uint32_t ramps;               /* surface changes seen as a slide, not a step (small heads) */
+    float last_event_t_s;         /* the last step or ramp (the ramp test looks after it only) */
+    float ring_t_s[HF_PLANNER_RING], ring_r_m[HF_PLANNER_RING]; /* recent ranges, oldest first */
+    uint32_t ring_n;
+    float sp_z_m, sp_z_since_s;   /* the height setpoint and since when it is constant */
+    float lead_m;                 /* the raster's shift along u for nav's lead over the transit */
     /* the previous update's nav (for interpolating sample positions) */
     bool have_prev;
     float prev_t_s, prev_pos_m[2], prev_vel_ms[2];

@@ -22,7 +22,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->cross_margin_m = 0.035f;
     p->step_m = 0.012f;               /* 6x the ToF's 1-sigma at 0.15 m (1 mm + 0.5 %) */
     p->step_fraction = 0.4f;          /* 3.6 cm for a 9 cm head, 1.2 cm (step_m) for a 3 cm one */
-    p->head_level_fraction = 0.5f;
+    p->head_level_fraction = 0.4f;    /* 1.4 cm for the 3.5 cm prior: a 2.5 cm head's partial edge */
     p->min_reliability = 10.0f;
     p->min_chord_m = 0.01f;
     p->max_chord_radii = 3.5f;        /* 2 radii + the cone footprint at cruise, with margin */
@@ -35,6 +35,8 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->estimate_timeout_s = 2.0f;
     p->mission_timeout_s = 110.0f;
     p->retries = 2.0f;
+    p->along_lead_fraction = 0.045f;  /* nav 4-5 cm ahead after the ~0.95 m transit (dev seeds, docs) */
+    p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
 }
 
 const char *hf_planner_phase_name(uint8_t phase) {
@@ -140,14 +142,19 @@ static bool is_head_level(const hf_planner_t *s, float rel_m) {
     return rel_m > f * h && rel_m < (2.0f - f) * h + 0.02f;
 }
 
-/* The surface below changed at a confirmed step at time t (the first sample on the new surface):
- * note where the head begins on this leg. */
-static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t) {
+/* The surface below changed (a confirmed step, or a slide) at time t (the first sample on the new
+ * surface), the range by jump_m: note where the head begins on this leg. A rise by about the
+ * head's height is the head beginning whatever the level says: the level sums every step and
+ * slide since the line began, and a partial one (a small head's edge is part step, part slide)
+ * leaves it off by a centimetre -- 2 mm short of the threshold missed a 2.7 cm head. */
+static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t, float jump_m) {
     hf_plan_line_t *l = &s->line;
     if (!s->line_active || l->have_chord) return;
     if (s->elev_m < l->min_elev_m) l->min_elev_m = s->elev_m;
-    bool head = is_head_level(s, s->elev_m - l->min_elev_m);
-    if (head && !l->in_head) {
+    float h = head_height(s), f = s->p.head_level_fraction;
+    bool rise = -jump_m >= s->step_m && -jump_m < (2.0f - f) * h + 0.02f;
+    bool head = is_head_level(s, s->elev_m - l->min_elev_m) || rise;
+    if (head && (!l->in_head || rise)) {
         if (l->leg == 0 && !l->have_entry) {
             nav_at(s, in, t, l->entry_m);
             l->entry_at_ms = ht_at(s, t);
@@ -169,6 +176,84 @@ static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t)
 }
 
 /* ---- surface tracking --------------------------------------------------------------------- */
+/* Recent ranges (a ring, oldest overwritten). k = 0 is the newest. */
+static void ring_push(hf_planner_t *s, float t, float r) {
+    uint32_t i = s->ring_n % HF_PLANNER_RING;
+    s->ring_t_s[i] = t;
+    s->ring_r_m[i] = r;
+    s->ring_n++;
+}
+
+static uint32_t ring_count(const hf_planner_t *s) {
+    return s->ring_n < HF_PLANNER_RING ? s->ring_n : HF_PLANNER_RING;
+}
+
+static uint32_t ring_index(const hf_planner_t *s, uint32_t k) {
+    return (s->ring_n - 1u - k) % HF_PLANNER_RING;
+}
+
+/* Mean range of the samples with t0 <= t < t1; false with fewer than 3. */
+static bool ring_mean(const hf_planner_t *s, float t0, float t1, float *mean) {
+    float sum = 0.0f;
+    uint32_t n = 0, count = ring_count(s);
+    for (uint32_t k = 0; k < count; ++k) {
+        uint32_t i = ring_index(s, k);
+        if (s->ring_t_s[i] >= t0 && s->ring_t_s[i] < t1) {
+            sum += s->ring_r_m[i];
+            n++;
+        }
+    }
+    if (n < 3u) return false;
+    *mean = sum / (float)n;
+    return true;
+}
+
+/* A small head's edge is not always a step: when the head and the floor lie within the sensor's
+ * pulse width (~3 cm) their returns merge and the reading slides from one to the other over
+ * ~0.25 s, a rate the step test takes for the robot's own motion, and the terrain following then
+ * climbs it away. But with the height setpoint constant the robot hovers level (its altitude
+ * wanders ~0.25 cm), so a range that was level for 0.4 s and then slides by more than the step
+ * threshold within ramp_window_s is the surface changing: the same event as a step. The robot's
+ * own response (the climb after the head's edge) follows an event, inside the quiet time after
+ * it, and is never level before. */
+static void ramp_test(hf_planner_t *s, const hf_planner_input_t *in, float t) {
+    float w = s->p.ramp_window_s;
+    if (w <= 0.0f) return;
+    float t_mid = t - w, t_before = t_mid - 0.15f, t_first = t_before - 0.25f;
+    /* the setpoint constant (and 0.5 s for the robot to follow it) and no event in the span */
+    if (s->sp_z_since_s > t_first - 0.5f || s->last_event_t_s > t_first) return;
+    float before, mid;
+    if (!ring_mean(s, t_first, t_before, &before) || !ring_mean(s, t_before, t_mid, &mid)) return;
+    float thr = s->step_m, lvl = before - mid;
+    if (lvl > 0.5f * thr || lvl < -0.5f * thr) return; /* not level before: the robot moving */
+    /* the extreme of consecutive pairs since t_mid (a pair: one noisy sample is not a slide) */
+    float best = 0.0f, t_event = t;
+    uint32_t count = ring_count(s);
+    for (uint32_t k = 0; k + 1u < count; ++k) {
+        uint32_t i = ring_index(s, k), j = ring_index(s, k + 1u);
+        if (s->ring_t_s[j] < t_mid) break;
+        float d = 0.5f * (s->ring_r_m[i] + s->ring_r_m[j]) - mid;
+        if ((d < 0.0f ? -d : d) > (best < 0.0f ? -best : best)) best = d;
+    }
+    float mag = best < 0.0f ? -best : best;
+    float h = head_height(s);
+    if (mag < thr || mag > (2.0f - s->p.head_level_fraction) * h + 0.02f) return;
+    /* when it slid past half way: the first such sample (oldest first) */
+    for (uint32_t k = count; k-- > 0u;) {
+        uint32_t i = ring_index(s, k);
+        if (s->ring_t_s[i] < t_mid) continue;
+        float d = s->ring_r_m[i] - mid;
+        if ((best < 0.0f && d < 0.5f * best) || (best > 0.0f && d > 0.5f * best)) {
+            t_event = s->ring_t_s[i];
+            break;
+        }
+    }
+    s->elev_m -= best;
+    s->ramps++;
+    s->last_event_t_s = t;
+    line_surface(s, in, t_event, best);
+}
+
 /* The robot's own height changes smoothly (its vertical speed is continuous: thrust limits the
  * acceleration to a few m/s^2, a few mm of curvature between 30 Hz samples), so each sample is
  * predicted from the last one and the range's rate; a miss by more than step_m is a candidate
@@ -180,6 +265,7 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
         m->status < s->p.min_reliability)
         return;
     float r = m->range_m, t = m->t_s;
+    ring_push(s, t, r);
     if (!s->have_range) {
         s->have_range = true;
         s->last_range_m = r;
@@ -200,7 +286,8 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
             s->elev_m -= s->pending_jump_m;
             s->steps++;
             s->step_pending = false;
-            line_surface(s, in, s->pending_t_s);
+            s->last_event_t_s = s->pending_t_s;
+            line_surface(s, in, s->pending_t_s, s->pending_jump_m);
             s->last_range_m = r;
             s->last_range_t_s = t;
             return;
@@ -220,7 +307,8 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
         if (to_old >= step) { /* another jump: take the pending one as real, look at this afresh */
             s->elev_m -= s->pending_jump_m;
             s->steps++;
-            line_surface(s, in, s->pending_t_s);
+            s->last_event_t_s = s->pending_t_s;
+            line_surface(s, in, s->pending_t_s, s->pending_jump_m);
             s->last_range_m = s->pending_range_m;
             s->last_range_t_s = s->pending_t_s;
             dt = hf_clampf(t - s->last_range_t_s, 0.0f, 0.5f);
@@ -243,6 +331,7 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
     }
     s->last_range_m = r;
     s->last_range_t_s = t;
+    ramp_test(s, in, t);
 }
 
 static bool head_below(const hf_planner_t *s) { return is_head_level(s, s->elev_m - s->floor_elev_m); }
@@ -301,7 +390,7 @@ static bool steer(hf_planner_t *s, const hf_planner_input_t *in, const float tar
  * the region's near edge + 1 cm. Whatever is on the way in (plants beside the path) lies behind
  * it, so the lines along u are flown from the far side toward it and turn back at the latest
  * there (the lateral estimate has drifted by then: every centimetre kept from it counts). */
-static float near_limit_u(const hf_planner_t *s) { return -s->search_half_m - 0.01f; }
+static float near_limit_u(const hf_planner_t *s) { return s->lead_m - s->search_half_m - 0.01f; }
 
 static float rel_along(const hf_planner_t *s, const float p[2], const float axis[2]);
 
@@ -331,14 +420,14 @@ static void raster_line(hf_planner_t *s) {
     float off = (plus ? m : -m) * s->line_spacing_m;
     float r = s->prior.head_radius_m, hs = 0.5f * s->line_spacing_m;
     float half_chord = r * r > hs * hs ? hf_sqrtf(r * r - hs * hs) : 0.0f;
-    float u_end = -(s->search_half_m - r) + half_chord - 0.01f;
+    float u_end = s->lead_m - (s->search_half_m - r) + half_chord - 0.01f;
     float c[2], d[2];
     for (int i = 0; i < 2; ++i) {
-        c[i] = s->prior.pos_m[i] + s->axis_w[i] * off;
+        c[i] = s->prior.pos_m[i] + s->axis_w[i] * off + s->axis_u[i] * s->lead_m;
         d[i] = -s->axis_u[i];
     }
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
-    s->line.length_m = s->search_half_m - u_end;
+    s->line.length_m = s->lead_m + s->search_half_m - u_end;
     line_set_near_limit(s);
 }
 
@@ -575,6 +664,12 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         s->t_start_s = in->t_s;
     }
 
+    /* since when the height setpoint is constant (the ramp test looks only then) */
+    float dz_sp = in->sp_pos_m[2] - s->sp_z_m;
+    if (dz_sp > 0.001f || dz_sp < -0.001f || !in_air(in->mode)) {
+        s->sp_z_m = in->sp_pos_m[2];
+        s->sp_z_since_s = in->t_s;
+    }
     uint32_t n = in->n_tof < HF_PLANNER_MAX_TOF ? in->n_tof : HF_PLANNER_MAX_TOF;
     for (uint32_t k = 0; k < n; ++k) track_sample(s, in, &in->tof[k]);
 
@@ -640,6 +735,9 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         }
         s->axis_w[0] = -s->axis_u[1];
         s->axis_w[1] = s->axis_u[0];
+        /* nav runs ahead of the truth along the way in (measured, docs/planner.md): where the
+         * prior's region is, nav reads this much further; the raster is shifted by it */
+        s->lead_m = hf_clampf(s->p.along_lead_fraction * dn, 0.0f, 0.1f);
         s->raster_index = 0;
         raster_line(s);
         set_phase(s, HF_PLAN_SEARCH, t);
