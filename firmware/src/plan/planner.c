@@ -35,7 +35,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->estimate_timeout_s = 2.0f;
     p->mission_timeout_s = 110.0f;
     p->retries = 2.0f;
-    p->along_lead_fraction = 0.045f;  /* nav 4-5 cm ahead after the ~0.95 m transit (dev seeds, docs) */
+    p->along_lead_fraction = 0.04f;   /* nav 2.8-4.4 cm ahead after the 0.85-1.0 m transits (dev seeds, docs) */
     p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
 }
 
@@ -335,6 +335,14 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
 }
 
 static bool head_below(const hf_planner_t *s) { return is_head_level(s, s->elev_m - s->floor_elev_m); }
+
+/* Before landing: something at least head_level_fraction of the head's height above the last
+ * line's floor is below (no upper bound, unlike is_head_level: over the predicted centre inside
+ * the clearing nothing else stands, and the summed level runs high after the approach's steps --
+ * 8.6 cm over a 2.7 cm head seen -- which rejected landings 1-2 cm from the centre). */
+static bool landing_on_head(const hf_planner_t *s) {
+    return s->elev_m - s->floor_elev_m > s->p.head_level_fraction * head_height(s);
+}
 
 /* ---- steering ----------------------------------------------------------------------------- */
 /* Move the setpoint toward target with operator rates (re-sent each update: the link watchdog
@@ -807,15 +815,17 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
             cmd_rates(out, dx * k, dy * k, -vz);
             break;
         }
-        if (head_below(s)) { /* the head is under the feet: land, cut the drive at touchdown */
+        if (landing_on_head(s)) { /* the head is under the feet: land, cut the drive at touchdown */
             cmd_base(out, HF_REQ_LAND);
             set_phase(s, HF_PLAN_LAND, t);
         } else if (s->retries_left > 0) {
             s->retries_left--;
             s->target_m[0] = in->sp_pos_m[0];
             s->target_m[1] = in->sp_pos_m[1];
-            s->target_m[2] = s->cruise_m;
-            set_phase(s, HF_PLAN_CLIMB, t); /* back up, then cross again around the estimate */
+            /* back up to the search height (the clearing is free up to it; at cruise the drift is
+             * 2.5x and the climb twice as long), then cross again around the estimate */
+            s->target_m[2] = s->search_z_m;
+            set_phase(s, HF_PLAN_CLIMB, t);
             s->moving = true;
             s->t_move_s = t;
         } else {
@@ -836,7 +846,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
                 cmd_base(out, HF_REQ_LAND);
             }
         } else if (in->mode == HF_MODE_LANDED || in->mode == HF_MODE_DISARMED) {
-            if (head_below(s)) {
+            if (landing_on_head(s)) {
                 set_phase(s, HF_PLAN_DONE, t);
             } else if (s->retries_left > 0 && t - s->t_start_s < s->p.mission_timeout_s) {
                 s->retries_left--;
