@@ -320,6 +320,76 @@ static void test_surface_steps(void) {
     CHECK_EQ(out.cmd.request, HF_REQ_TAKEOFF); /* on the ground, idle: take off */
 }
 
+/* Feed ranges(t) at 30 Hz in 0.5 s updates, flying, the height setpoint sp_z(t). */
+static void feed(hf_planner_t *pl, double t_end, double (*range)(double), double (*sp_z)(double)) {
+    static hf_planner_input_t in;
+    for (double t0 = 0.0; t0 < t_end - 1e-9; t0 += 0.5) {
+        memset(&in, 0, sizeof in);
+        in.n_tof = 15;
+        for (uint32_t k = 0; k < in.n_tof; ++k) {
+            double t = t0 + (double)k / 30.0;
+            in.tof[k].t_s = (float)t;
+            in.tof[k].range_m = (float)(range(t) + 0.003 * noise()); /* the twin's ~2-3 mm on a level floor */
+            in.tof[k].status = 63.0f;
+        }
+        in.t_s = (float)(t0 + 0.5);
+        in.mode = HF_MODE_FLYING;
+        in.airborne = true;
+        in.alt_valid = true;
+        in.alt_z_m = 0.15f;
+        in.sp_pos_m[2] = (float)sp_z(t0 + 0.5);
+        hf_planner_output_t out;
+        hf_planner_update(pl, &in, &out);
+    }
+}
+
+/* A small head's edge as the twin's ToF shows it (head and floor inside the pulse width: the
+ * reading slides over 0.25 s instead of jumping), then the terrain following's climb back to the
+ * held height, as on the twin (course2, 2.5-2.7 cm heads). */
+static double slide_range(double t) {
+    double r = 0.150;
+    if (t > 2.0) r -= 0.025 * fmin((t - 2.0) / 0.25, 1.0);       /* the head slides in */
+    if (t > 2.3) r += 0.025 * fmin((t - 2.3) / 0.4, 1.0);        /* the robot climbs over it */
+    return r;
+}
+static double level_range(double t) { (void)t; return 0.150; }
+static double sp_const(double t) { (void)t; return 0.155; }
+/* the robot's own descent: setpoint and range fall 5 cm together over 0.5 s */
+static double descent_range(double t) { return 0.150 - 0.05 * fmin(fmax((t - 2.0) / 0.5, 0.0), 1.0); }
+static double sp_descent(double t) { return 0.155 - 0.05 * fmin(fmax((t - 2.0) / 0.5, 0.0), 1.0); }
+
+static void test_ramp_edge(void) {
+    hf_planner_params_t pp;
+    hf_planner_params_default(&pp);
+    hf_flower_prior_t prior = {{1.0f, 0.0f, 0.035f}, 0.05f, 0.04f}; /* course 2's prior: step 1.4 cm */
+    static hf_planner_t pl;
+    /* the slide: no step (3.3 mm per sample against a 1.4 cm threshold), one ramp, and the climb
+     * after it is not read as the head's end (it is not level before it). The level rises by what
+     * had slid when the threshold was crossed: at least the 1.4 cm threshold, at most the 2.5 cm
+     * head + 3 mm of noise */
+    hf_planner_init(&pl, &pp, &prior);
+    feed(&pl, 5.0, slide_range, sp_const);
+    CHECK_EQ(pl.steps, 0u);
+    CHECK_EQ(pl.ramps, 1u);
+    CHECK(pl.elev_m >= 0.014f && pl.elev_m <= 0.028f);
+    /* without the ramp test (window 0) the slide is invisible: the test is not vacuous */
+    pp.ramp_window_s = 0.0f;
+    hf_planner_init(&pl, &pp, &prior);
+    feed(&pl, 5.0, slide_range, sp_const);
+    CHECK_EQ(pl.ramps, 0u);
+    CHECK_NEAR(pl.elev_m, 0.0, 0.001);
+    hf_planner_params_default(&pp);
+    /* a level floor with the twin's noise for 30 s: nothing (1.4 cm is > 6 sigma of the mean
+     * difference) */
+    hf_planner_init(&pl, &pp, &prior);
+    feed(&pl, 30.0, level_range, sp_const);
+    CHECK_EQ(pl.ramps + pl.steps, 0u);
+    /* the robot's own descent with its setpoint (5 cm in 0.5 s): not the surface */
+    hf_planner_init(&pl, &pp, &prior);
+    feed(&pl, 5.0, descent_range, sp_descent);
+    CHECK_EQ(pl.ramps, 0u);
+}
+
 /* Non-finite estimates: no command carries a NaN; in flight the planner asks for a hold. */
 static void test_nonfinite_input(void) {
     hf_planner_params_t pp;
@@ -346,6 +416,7 @@ static void test_nonfinite_input(void) {
 int main(void) {
     RUN_TEST(test_surface_steps);
     RUN_TEST(test_nonfinite_input);
+    RUN_TEST(test_ramp_edge);
     RUN_TEST(test_lands_on_head_despite_prior_and_drift);
     RUN_TEST(test_drifting_estimate);
     RUN_TEST(test_no_flower_gives_up);

@@ -222,13 +222,23 @@ static void ramp_test(hf_planner_t *s, const hf_planner_input_t *in, float t) {
     float t_mid = t - w, t_before = t_mid - 0.15f, t_first = t_before - 0.25f;
     /* the setpoint constant (and 0.5 s for the robot to follow it) and no event in the span */
     if (s->sp_z_since_s > t_first - 0.5f || s->last_event_t_s > t_first) return;
+    /* cheap first look (the M0 runs this per sample): a newest sample half a threshold off the
+     * one 11 samples (~0.37 s) back, else nothing slid */
+    uint32_t count = ring_count(s);
+    if (count < HF_PLANNER_RING) return;
+    float r_back = s->ring_r_m[ring_index(s, 11u)], moved = 0.0f;
+    for (uint32_t k = 0; k < 4u; ++k) {
+        float d = s->ring_r_m[ring_index(s, k)] - r_back;
+        d = d < 0.0f ? -d : d;
+        if (d > moved) moved = d;
+    }
+    if (moved < 0.5f * s->step_m) return;
     float before, mid;
     if (!ring_mean(s, t_first, t_before, &before) || !ring_mean(s, t_before, t_mid, &mid)) return;
     float thr = s->step_m, lvl = before - mid;
     if (lvl > 0.5f * thr || lvl < -0.5f * thr) return; /* not level before: the robot moving */
     /* the extreme of consecutive pairs since t_mid (a pair: one noisy sample is not a slide) */
     float best = 0.0f, t_event = t;
-    uint32_t count = ring_count(s);
     for (uint32_t k = 0; k + 1u < count; ++k) {
         uint32_t i = ring_index(s, k), j = ring_index(s, k + 1u);
         if (s->ring_t_s[j] < t_mid) break;
