@@ -61,6 +61,18 @@ def test_default_course_lands(mission):
     assert p.state["phase"] == "done"
 
 
+def test_raster_shifted_by_the_transit_lead(mission):
+    """The raster is shifted along the way in by nav's measured lead over the transit
+    (along_lead_fraction 0.04 x the distance from where the transit starts to the prior, docs/
+    planner.md "Drift"). Course 1's transit starts over the pad (nav within ~2 cm of the origin)
+    and its prior is 1.0 m away: lead 4.0 cm, bound +-0.2 cm for where the transit starts (the
+    raster's use of it: the course-2 dev batches in the doc, where the collisions at the lines'
+    near ends went from 2 of 40 to none)."""
+    p, _r = mission
+    assert abs(p.state["lead_m"] - 0.04) < 0.002, p.state["lead_m"]
+    assert p.params["along_lead_fraction"] == pytest.approx(0.04)
+
+
 def test_randomized_batch():
     """A small randomized batch per course (flower +-10 cm from the prior, layout and sensor
     seeds; hoverfly.mission.fly_batch, seeds 0..3 / 0..2 of seed 5). Bound: at least 3 of 4 and
@@ -149,8 +161,8 @@ _missing = planner_m0.toolchain_missing()
 def test_m0_bit_exact_and_footprint(mission, tmp_path):
     """The planner cross-built for ARMv6-M (soft float) on QEMU's microbit, on this mission's
     observation stream: every command and state word bit-identical to the host build of the same
-    harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (460 + 828
-    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~36 000
+    harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (688 + 828
+    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~52 000
     today: 2 ms at 48 MHz, 0.4 % of the core at 2 Hz); stack under 1.5 KB."""
     p, _r = mission
     b = planner_m0.build()

@@ -220,8 +220,9 @@ typedef struct {
     uint32_t steps;
     uint32_t ramps;               /* surface changes seen as a slide, not a step (small heads) */
     float last_event_t_s;         /* the last step or ramp (the ramp test looks after it only) */
-    float ring_t_s[HF_PLANNER_RING], ring_r_m[HF_PLANNER_RING]; /* recent ranges, oldest first */
-    uint32_t ring_n;
+    int32_t ring_t_ms[HF_PLANNER_RING];  /* recent ToF samples as integers (no FPU on the M0+): ms, */
+    int32_t ring_r_dmm[HF_PLANNER_RING]; /* ... and the range in 0.1 mm (the sensor's register is 1 mm) */
+    uint32_t ring_n, ring_head;   /* samples held, the newest's index */
     float sp_z_m, sp_z_since_s;   /* the height setpoint and since when it is constant */
     float lead_m;                 /* the raster's shift along u for nav's lead over the transit */
     /* the previous update's nav (for interpolating sample positions) */

@@ -176,37 +176,22 @@ static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t,
 }
 
 /* ---- surface tracking --------------------------------------------------------------------- */
-/* Recent ranges (a ring, oldest overwritten). k = 0 is the newest. */
+/* Recent ranges (a ring, the oldest overwritten) as integers, ms and 0.1 mm: the M0+ has no FPU,
+ * and every comparison and sum of the ramp test below is then one instruction rather than a
+ * soft-float call (in float it cost ~3 200 instructions per sample, 130 000 in the worst update).
+ * k = 0 is the newest. */
 static void ring_push(hf_planner_t *s, float t, float r) {
-    uint32_t i = s->ring_n % HF_PLANNER_RING;
-    s->ring_t_s[i] = t;
-    s->ring_r_m[i] = r;
-    s->ring_n++;
-}
-
-static uint32_t ring_count(const hf_planner_t *s) {
-    return s->ring_n < HF_PLANNER_RING ? s->ring_n : HF_PLANNER_RING;
+    s->ring_head = s->ring_head + 1u >= HF_PLANNER_RING ? 0u : s->ring_head + 1u;
+    s->ring_t_ms[s->ring_head] = (int32_t)(hf_clampf(t, -1.0e6f, 1.0e6f) * 1000.0f);
+    s->ring_r_dmm[s->ring_head] = (int32_t)(hf_clampf(r, 0.0f, 100.0f) * 10000.0f);
+    if (s->ring_n < HF_PLANNER_RING) s->ring_n++;
 }
 
 static uint32_t ring_index(const hf_planner_t *s, uint32_t k) {
-    return (s->ring_n - 1u - k) % HF_PLANNER_RING;
+    return s->ring_head >= k ? s->ring_head - k : s->ring_head + HF_PLANNER_RING - k;
 }
 
-/* Mean range of the samples with t0 <= t < t1; false with fewer than 3. */
-static bool ring_mean(const hf_planner_t *s, float t0, float t1, float *mean) {
-    float sum = 0.0f;
-    uint32_t n = 0, count = ring_count(s);
-    for (uint32_t k = 0; k < count; ++k) {
-        uint32_t i = ring_index(s, k);
-        if (s->ring_t_s[i] >= t0 && s->ring_t_s[i] < t1) {
-            sum += s->ring_r_m[i];
-            n++;
-        }
-    }
-    if (n < 3u) return false;
-    *mean = sum / (float)n;
-    return true;
-}
+static int32_t iabs32(int32_t v) { return v < 0 ? -v : v; }
 
 /* A small head's edge is not always a step: when the head and the floor lie within the sensor's
  * pulse width (~3 cm) their returns merge and the reading slides from one to the other over
@@ -218,50 +203,67 @@ static bool ring_mean(const hf_planner_t *s, float t0, float t1, float *mean) {
  * it, and is never level before. */
 static void ramp_test(hf_planner_t *s, const hf_planner_input_t *in, float t) {
     float w = s->p.ramp_window_s;
-    if (w <= 0.0f) return;
-    float t_mid = t - w, t_before = t_mid - 0.15f, t_first = t_before - 0.25f;
+    if (w <= 0.0f || s->ring_n < HF_PLANNER_RING) return;
     /* the setpoint constant (and 0.5 s for the robot to follow it) and no event in the span */
-    if (s->sp_z_since_s > t_first - 0.5f || s->last_event_t_s > t_first) return;
-    /* cheap first look (the M0 runs this per sample): a newest sample half a threshold off the
-     * one 11 samples (~0.37 s) back, else nothing slid */
-    uint32_t count = ring_count(s);
-    if (count < HF_PLANNER_RING) return;
-    float r_back = s->ring_r_m[ring_index(s, 11u)], moved = 0.0f;
+    float t_first_s = t - w - 0.4f;
+    if (s->sp_z_since_s > t_first_s - 0.5f || s->last_event_t_s > t_first_s) return;
+    /* cheap first look (run per sample): a newest sample half a threshold off the one 11 samples
+     * (~0.37 s) back, else nothing slid */
+    int32_t thr = (int32_t)(s->step_m * 10000.0f);
+    int32_t r_back = s->ring_r_dmm[ring_index(s, 11u)], moved = 0;
     for (uint32_t k = 0; k < 4u; ++k) {
-        float d = s->ring_r_m[ring_index(s, k)] - r_back;
-        d = d < 0.0f ? -d : d;
+        int32_t d = iabs32(s->ring_r_dmm[ring_index(s, k)] - r_back);
         if (d > moved) moved = d;
     }
-    if (moved < 0.5f * s->step_m) return;
-    float before, mid;
-    if (!ring_mean(s, t_first, t_before, &before) || !ring_mean(s, t_before, t_mid, &mid)) return;
-    float thr = s->step_m, lvl = before - mid;
-    if (lvl > 0.5f * thr || lvl < -0.5f * thr) return; /* not level before: the robot moving */
-    /* the extreme of consecutive pairs since t_mid (a pair: one noisy sample is not a slide) */
-    float best = 0.0f, t_event = t;
-    for (uint32_t k = 0; k + 1u < count; ++k) {
-        uint32_t i = ring_index(s, k), j = ring_index(s, k + 1u);
-        if (s->ring_t_s[j] < t_mid) break;
-        float d = 0.5f * (s->ring_r_m[i] + s->ring_r_m[j]) - mid;
-        if ((d < 0.0f ? -d : d) > (best < 0.0f ? -best : best)) best = d;
-    }
-    float mag = best < 0.0f ? -best : best;
-    float h = head_height(s);
-    if (mag < thr || mag > (2.0f - s->p.head_level_fraction) * h + 0.02f) return;
-    /* when it slid past half way: the first such sample (oldest first) */
-    for (uint32_t k = count; k-- > 0u;) {
+    if (2 * moved < thr) return;
+    /* windows (ms): before [t_first, t_before), mid [t_before, t_mid), now [t_mid, t] */
+    int32_t t_now = s->ring_t_ms[s->ring_head];
+    int32_t t_mid = t_now - (int32_t)(w * 1000.0f), t_before = t_mid - 150, t_first = t_before - 250;
+    int32_t sum_b = 0, n_b = 0, sum_m = 0, n_m = 0, pair_hi = INT32_MIN, pair_lo = INT32_MAX;
+    uint32_t n_now = 0;
+    for (uint32_t k = 0; k < HF_PLANNER_RING; ++k) {
         uint32_t i = ring_index(s, k);
-        if (s->ring_t_s[i] < t_mid) continue;
-        float d = s->ring_r_m[i] - mid;
-        if ((best < 0.0f && d < 0.5f * best) || (best > 0.0f && d > 0.5f * best)) {
-            t_event = s->ring_t_s[i];
+        int32_t tk = s->ring_t_ms[i], rk = s->ring_r_dmm[i];
+        if (tk >= t_mid) {
+            if (k > 0u) { /* a pair (two consecutive samples: one noisy sample is not a slide) */
+                int32_t pair = rk + s->ring_r_dmm[ring_index(s, k - 1u)];
+                if (pair > pair_hi) pair_hi = pair;
+                if (pair < pair_lo) pair_lo = pair;
+            }
+            n_now++;
+        } else if (tk >= t_before) {
+            sum_m += rk;
+            n_m++;
+        } else if (tk >= t_first) {
+            sum_b += rk;
+            n_b++;
+        } else {
             break;
         }
     }
-    s->elev_m -= best;
+    if (n_b < 3 || n_m < 3 || n_now < 2u) return;
+    int32_t before = sum_b / n_b, mid = sum_m / n_m;
+    if (2 * iabs32(before - mid) > thr) return; /* not level before: the robot moving */
+    /* the extreme pair against the level (doubled: pairs are sums of two) */
+    int32_t d_hi = pair_hi - 2 * mid, d_lo = pair_lo - 2 * mid;
+    int32_t best2 = iabs32(d_hi) > iabs32(d_lo) ? d_hi : d_lo;
+    int32_t max2 = 2 * (int32_t)(((2.0f - s->p.head_level_fraction) * head_height(s) + 0.02f) * 10000.0f);
+    if (iabs32(best2) < 2 * thr || iabs32(best2) > max2) return;
+    /* when it slid past half way: the first such sample (oldest first) */
+    int32_t t_event = t_now;
+    for (uint32_t k = n_now; k-- > 0u;) {
+        uint32_t i = ring_index(s, k);
+        int32_t d4 = 4 * (s->ring_r_dmm[i] - mid);
+        if ((best2 < 0 && d4 < best2) || (best2 > 0 && d4 > best2)) {
+            t_event = s->ring_t_ms[i];
+            break;
+        }
+    }
+    float best_m = (float)best2 * 0.5e-4f;
+    s->elev_m -= best_m;
     s->ramps++;
     s->last_event_t_s = t;
-    line_surface(s, in, t_event, best);
+    line_surface(s, in, (float)t_event * 0.001f, best_m);
 }
 
 /* The robot's own height changes smoothly (its vertical speed is continuous: thrust limits the
