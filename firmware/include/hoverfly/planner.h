@@ -148,6 +148,7 @@ typedef struct {
     float retries;                /* re-searches / re-take-offs after losing the head */
     float along_lead_fraction;    /* nav's lead along the way in, per metre of transit (measured) */
     float ramp_window_s;          /* a range slide within this, from level, is a surface change */
+    float descent_lead_per_m;     /* nav's lead along u per metre of the final descent (measured) */
 } hf_planner_params_t;
 
 typedef struct {
@@ -225,6 +226,7 @@ typedef struct {
     uint32_t ring_n, ring_head;   /* samples held, the newest's index */
     float sp_z_m, sp_z_since_s;   /* the height setpoint and since when it is constant */
     float lead_m;                 /* the raster's shift along u for nav's lead over the transit */
+    float descend_top_m;          /* the height setpoint where the final descent began */
     /* the previous update's nav (for interpolating sample positions) */
     bool have_prev;
     float prev_t_s, prev_pos_m[2], prev_vel_ms[2];

@@ -37,6 +37,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->retries = 2.0f;
     p->along_lead_fraction = 0.04f;   /* nav 2.8-4.4 cm ahead after the 0.85-1.0 m transits (dev seeds, docs) */
     p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
+    p->descent_lead_per_m = 0.033f;   /* dev seed 7: +5.5 / +4.2 mm (std 2.6) over 0.17 / 0.12 m descents */
 }
 
 const char *hf_planner_phase_name(uint8_t phase) {
@@ -810,7 +811,10 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         float tgt[3] = {s->head_m[0], s->head_m[1], s->cruise_m};
         if (!s->moving) s->target_m[2] = in->sp_pos_m[2];
         tgt[2] = s->target_m[2];
-        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) set_phase(s, HF_PLAN_DESCEND, t);
+        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
+            set_phase(s, HF_PLAN_DESCEND, t);
+            s->descend_top_m = in->sp_pos_m[2];
+        }
         break;
     }
     case HF_PLAN_DESCEND: {
@@ -818,7 +822,12 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
          * florets: no hovering there), to land_from_m above the ground height */
         predict_head(s);
         float z_end = s->ground_z_m + s->p.land_from_m;
-        float dx = s->head_m[0] - in->sp_pos_m[0], dy = s->head_m[1] - in->sp_pos_m[1];
+        /* nav runs ahead along the way in while the robot descends (measured, docs/planner.md):
+         * aim that much further in nav, growing as it goes down, so the feet meet the centre */
+        float down = hf_clampf(s->descend_top_m - in->sp_pos_m[2], 0.0f, 0.5f);
+        float lead = s->p.descent_lead_per_m * down;
+        float dx = s->head_m[0] + s->axis_u[0] * lead - in->sp_pos_m[0];
+        float dy = s->head_m[1] + s->axis_u[1] * lead - in->sp_pos_m[1];
         float k = s->p.steer_gain / s->p.update_period_s;
         if (in->sp_pos_m[2] > z_end + 0.002f) {
             float dz = z_end - in->sp_pos_m[2];
