@@ -39,6 +39,14 @@
  * the middle. Two crossed chords give the centre in the nav frame, the frame the robot then flies
  * in, so the estimate's drift only matters from the last chord to touchdown (a few seconds).
  *
+ * Small heads (2.5-3 cm, within the sensor's pulse width of the floor) often slide in over
+ * ~0.25 s instead of stepping: with the height setpoint constant, a range that was level and then
+ * slides by more than the step threshold within ramp_window_s is the same event as a step (the
+ * ramp test, on a ring of the last HF_PLANNER_RING samples kept as integers for the M0+). Nav runs
+ * ahead of the truth along the way in over the transit and during the final descent (measured
+ * on the twin, docs/planner.md): the raster is shifted by along_lead_fraction x the transit, and
+ * the descent aims descent_lead_per_m x the height descended further along it.
+ *
  * Environment assumptions (documented in docs/planner.md): the nav frame at take-off is the
  * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
  * max_obstacle_height_m (no lateral sensing: the robot cruises above every obstacle at
