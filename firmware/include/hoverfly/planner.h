@@ -39,6 +39,14 @@
  * the middle. Two crossed chords give the centre in the nav frame, the frame the robot then flies
  * in, so the estimate's drift only matters from the last chord to touchdown (a few seconds).
  *
+ * Small heads (2.5-3 cm, within the sensor's pulse width of the floor) often slide in over
+ * ~0.25 s instead of stepping: with the height setpoint constant, a range that was level and then
+ * slides by more than the step threshold within ramp_window_s is the same event as a step (the
+ * ramp test, on a ring of the last HF_PLANNER_RING samples kept as integers for the M0+). Nav runs
+ * ahead of the truth along the way in over the transit and during the final descent (measured
+ * on the twin, docs/planner.md): the raster is shifted by along_lead_fraction x the transit, and
+ * the descent aims descent_lead_per_m x the height descended further along it.
+ *
  * Environment assumptions (documented in docs/planner.md): the nav frame at take-off is the
  * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
  * max_obstacle_height_m (no lateral sensing: the robot cruises above every obstacle at
@@ -59,6 +67,7 @@
 #include "hoverfly/commander.h"
 
 #define HF_PLANNER_MAX_TOF 64
+#define HF_PLANNER_RING 24    /* recent ToF ranges kept for the ramp test (0.8 s at 30 Hz) */
 
 typedef enum {
     HF_PLAN_IDLE = 0,
@@ -145,6 +154,9 @@ typedef struct {
     float estimate_timeout_s;     /* altitude invalid this long: fail (land) */
     float mission_timeout_s;      /* give up and land after this long */
     float retries;                /* re-searches / re-take-offs after losing the head */
+    float along_lead_fraction;    /* nav's lead along the way in, per metre of transit (measured) */
+    float ramp_window_s;          /* a range slide within this, from level, is a surface change */
+    float descent_lead_per_m;     /* nav's lead along u per metre of the final descent (measured) */
 } hf_planner_params_t;
 
 typedef struct {
@@ -215,6 +227,14 @@ typedef struct {
     float pending_t_s;
     float elev_m;                 /* tracked surface elevation (relative; jumps at steps) */
     uint32_t steps;
+    uint32_t ramps;               /* surface changes seen as a slide, not a step (small heads) */
+    float last_event_t_s;         /* the last step or ramp (the ramp test looks after it only) */
+    int32_t ring_t_ms[HF_PLANNER_RING];  /* recent ToF samples as integers (no FPU on the M0+): ms, */
+    int32_t ring_r_dmm[HF_PLANNER_RING]; /* ... and the range in 0.1 mm (the sensor's register is 1 mm) */
+    uint32_t ring_n, ring_head;   /* samples held, the newest's index */
+    float sp_z_m, sp_z_since_s;   /* the height setpoint and since when it is constant */
+    float lead_m;                 /* the raster's shift along u for nav's lead over the transit */
+    float descend_top_m;          /* the height setpoint where the final descent began */
     /* the previous update's nav (for interpolating sample positions) */
     bool have_prev;
     float prev_t_s, prev_pos_m[2], prev_vel_ms[2];

@@ -22,7 +22,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->cross_margin_m = 0.035f;
     p->step_m = 0.012f;               /* 6x the ToF's 1-sigma at 0.15 m (1 mm + 0.5 %) */
     p->step_fraction = 0.4f;          /* 3.6 cm for a 9 cm head, 1.2 cm (step_m) for a 3 cm one */
-    p->head_level_fraction = 0.5f;
+    p->head_level_fraction = 0.4f;    /* 1.4 cm for the 3.5 cm prior: a 2.5 cm head's partial edge */
     p->min_reliability = 10.0f;
     p->min_chord_m = 0.01f;
     p->max_chord_radii = 3.5f;        /* 2 radii + the cone footprint at cruise, with margin */
@@ -35,6 +35,9 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->estimate_timeout_s = 2.0f;
     p->mission_timeout_s = 110.0f;
     p->retries = 2.0f;
+    p->along_lead_fraction = 0.04f;   /* nav 2.8-4.4 cm ahead after the 0.85-1.0 m transits (dev seeds, docs) */
+    p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
+    p->descent_lead_per_m = 0.033f;   /* dev seed 7: +5.5 / +4.2 mm (std 2.6) over 0.17 / 0.12 m descents */
 }
 
 const char *hf_planner_phase_name(uint8_t phase) {
@@ -140,14 +143,19 @@ static bool is_head_level(const hf_planner_t *s, float rel_m) {
     return rel_m > f * h && rel_m < (2.0f - f) * h + 0.02f;
 }
 
-/* The surface below changed at a confirmed step at time t (the first sample on the new surface):
- * note where the head begins on this leg. */
-static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t) {
+/* The surface below changed (a confirmed step, or a slide) at time t (the first sample on the new
+ * surface), the range by jump_m: note where the head begins on this leg. A rise by about the
+ * head's height is the head beginning whatever the level says: the level sums every step and
+ * slide since the line began, and a partial one (a small head's edge is part step, part slide)
+ * leaves it off by a centimetre -- 2 mm short of the threshold missed a 2.7 cm head. */
+static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t, float jump_m) {
     hf_plan_line_t *l = &s->line;
     if (!s->line_active || l->have_chord) return;
     if (s->elev_m < l->min_elev_m) l->min_elev_m = s->elev_m;
-    bool head = is_head_level(s, s->elev_m - l->min_elev_m);
-    if (head && !l->in_head) {
+    float h = head_height(s), f = s->p.head_level_fraction;
+    bool rise = -jump_m >= s->step_m && -jump_m < (2.0f - f) * h + 0.02f;
+    bool head = is_head_level(s, s->elev_m - l->min_elev_m) || rise;
+    if (head && (!l->in_head || rise)) {
         if (l->leg == 0 && !l->have_entry) {
             nav_at(s, in, t, l->entry_m);
             l->entry_at_ms = ht_at(s, t);
@@ -169,6 +177,96 @@ static void line_surface(hf_planner_t *s, const hf_planner_input_t *in, float t)
 }
 
 /* ---- surface tracking --------------------------------------------------------------------- */
+/* Recent ranges (a ring, the oldest overwritten) as integers, ms and 0.1 mm: the M0+ has no FPU,
+ * and every comparison and sum of the ramp test below is then one instruction rather than a
+ * soft-float call (in float it cost ~3 200 instructions per sample, 130 000 in the worst update).
+ * k = 0 is the newest. */
+static void ring_push(hf_planner_t *s, float t, float r) {
+    s->ring_head = s->ring_head + 1u >= HF_PLANNER_RING ? 0u : s->ring_head + 1u;
+    s->ring_t_ms[s->ring_head] = (int32_t)(hf_clampf(t, -1.0e6f, 1.0e6f) * 1000.0f);
+    s->ring_r_dmm[s->ring_head] = (int32_t)(hf_clampf(r, 0.0f, 100.0f) * 10000.0f);
+    if (s->ring_n < HF_PLANNER_RING) s->ring_n++;
+}
+
+static uint32_t ring_index(const hf_planner_t *s, uint32_t k) {
+    return s->ring_head >= k ? s->ring_head - k : s->ring_head + HF_PLANNER_RING - k;
+}
+
+static int32_t iabs32(int32_t v) { return v < 0 ? -v : v; }
+
+/* A small head's edge is not always a step: when the head and the floor lie within the sensor's
+ * pulse width (~3 cm) their returns merge and the reading slides from one to the other over
+ * ~0.25 s, a rate the step test takes for the robot's own motion, and the terrain following then
+ * climbs it away. But with the height setpoint constant the robot hovers level (its altitude
+ * wanders ~0.25 cm), so a range that was level for 0.4 s and then slides by more than the step
+ * threshold within ramp_window_s is the surface changing: the same event as a step. The robot's
+ * own response (the climb after the head's edge) follows an event, inside the quiet time after
+ * it, and is never level before. */
+static void ramp_test(hf_planner_t *s, const hf_planner_input_t *in, float t) {
+    float w = s->p.ramp_window_s;
+    if (w <= 0.0f || s->ring_n < HF_PLANNER_RING) return;
+    /* the setpoint constant (and 0.5 s for the robot to follow it) and no event in the span */
+    float t_first_s = t - w - 0.4f;
+    if (s->sp_z_since_s > t_first_s - 0.5f || s->last_event_t_s > t_first_s) return;
+    /* cheap first look (run per sample): a newest sample half a threshold off the one 11 samples
+     * (~0.37 s) back, else nothing slid */
+    int32_t thr = (int32_t)(s->step_m * 10000.0f);
+    int32_t r_back = s->ring_r_dmm[ring_index(s, 11u)], moved = 0;
+    for (uint32_t k = 0; k < 4u; ++k) {
+        int32_t d = iabs32(s->ring_r_dmm[ring_index(s, k)] - r_back);
+        if (d > moved) moved = d;
+    }
+    if (2 * moved < thr) return;
+    /* windows (ms): before [t_first, t_before), mid [t_before, t_mid), now [t_mid, t] */
+    int32_t t_now = s->ring_t_ms[s->ring_head];
+    int32_t t_mid = t_now - (int32_t)(w * 1000.0f), t_before = t_mid - 150, t_first = t_before - 250;
+    int32_t sum_b = 0, n_b = 0, sum_m = 0, n_m = 0, pair_hi = INT32_MIN, pair_lo = INT32_MAX;
+    uint32_t n_now = 0;
+    for (uint32_t k = 0; k < HF_PLANNER_RING; ++k) {
+        uint32_t i = ring_index(s, k);
+        int32_t tk = s->ring_t_ms[i], rk = s->ring_r_dmm[i];
+        if (tk >= t_mid) {
+            if (k > 0u) { /* a pair (two consecutive samples: one noisy sample is not a slide) */
+                int32_t pair = rk + s->ring_r_dmm[ring_index(s, k - 1u)];
+                if (pair > pair_hi) pair_hi = pair;
+                if (pair < pair_lo) pair_lo = pair;
+            }
+            n_now++;
+        } else if (tk >= t_before) {
+            sum_m += rk;
+            n_m++;
+        } else if (tk >= t_first) {
+            sum_b += rk;
+            n_b++;
+        } else {
+            break;
+        }
+    }
+    if (n_b < 3 || n_m < 3 || n_now < 2u) return;
+    int32_t before = sum_b / n_b, mid = sum_m / n_m;
+    if (2 * iabs32(before - mid) > thr) return; /* not level before: the robot moving */
+    /* the extreme pair against the level (doubled: pairs are sums of two) */
+    int32_t d_hi = pair_hi - 2 * mid, d_lo = pair_lo - 2 * mid;
+    int32_t best2 = iabs32(d_hi) > iabs32(d_lo) ? d_hi : d_lo;
+    int32_t max2 = 2 * (int32_t)(((2.0f - s->p.head_level_fraction) * head_height(s) + 0.02f) * 10000.0f);
+    if (iabs32(best2) < 2 * thr || iabs32(best2) > max2) return;
+    /* when it slid past half way: the first such sample (oldest first) */
+    int32_t t_event = t_now;
+    for (uint32_t k = n_now; k-- > 0u;) {
+        uint32_t i = ring_index(s, k);
+        int32_t d4 = 4 * (s->ring_r_dmm[i] - mid);
+        if ((best2 < 0 && d4 < best2) || (best2 > 0 && d4 > best2)) {
+            t_event = s->ring_t_ms[i];
+            break;
+        }
+    }
+    float best_m = (float)best2 * 0.5e-4f;
+    s->elev_m -= best_m;
+    s->ramps++;
+    s->last_event_t_s = t;
+    line_surface(s, in, (float)t_event * 0.001f, best_m);
+}
+
 /* The robot's own height changes smoothly (its vertical speed is continuous: thrust limits the
  * acceleration to a few m/s^2, a few mm of curvature between 30 Hz samples), so each sample is
  * predicted from the last one and the range's rate; a miss by more than step_m is a candidate
@@ -180,6 +278,7 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
         m->status < s->p.min_reliability)
         return;
     float r = m->range_m, t = m->t_s;
+    ring_push(s, t, r);
     if (!s->have_range) {
         s->have_range = true;
         s->last_range_m = r;
@@ -200,7 +299,8 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
             s->elev_m -= s->pending_jump_m;
             s->steps++;
             s->step_pending = false;
-            line_surface(s, in, s->pending_t_s);
+            s->last_event_t_s = s->pending_t_s;
+            line_surface(s, in, s->pending_t_s, s->pending_jump_m);
             s->last_range_m = r;
             s->last_range_t_s = t;
             return;
@@ -220,7 +320,8 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
         if (to_old >= step) { /* another jump: take the pending one as real, look at this afresh */
             s->elev_m -= s->pending_jump_m;
             s->steps++;
-            line_surface(s, in, s->pending_t_s);
+            s->last_event_t_s = s->pending_t_s;
+            line_surface(s, in, s->pending_t_s, s->pending_jump_m);
             s->last_range_m = s->pending_range_m;
             s->last_range_t_s = s->pending_t_s;
             dt = hf_clampf(t - s->last_range_t_s, 0.0f, 0.5f);
@@ -243,9 +344,18 @@ static void track_sample(hf_planner_t *s, const hf_planner_input_t *in, const hf
     }
     s->last_range_m = r;
     s->last_range_t_s = t;
+    ramp_test(s, in, t);
 }
 
 static bool head_below(const hf_planner_t *s) { return is_head_level(s, s->elev_m - s->floor_elev_m); }
+
+/* Before landing: something at least head_level_fraction of the head's height above the last
+ * line's floor is below (no upper bound, unlike is_head_level: over the predicted centre inside
+ * the clearing nothing else stands, and the summed level runs high after the approach's steps --
+ * 8.6 cm over a 2.7 cm head seen -- which rejected landings 1-2 cm from the centre). */
+static bool landing_on_head(const hf_planner_t *s) {
+    return s->elev_m - s->floor_elev_m > s->p.head_level_fraction * head_height(s);
+}
 
 /* ---- steering ----------------------------------------------------------------------------- */
 /* Move the setpoint toward target with operator rates (re-sent each update: the link watchdog
@@ -301,7 +411,7 @@ static bool steer(hf_planner_t *s, const hf_planner_input_t *in, const float tar
  * the region's near edge + 1 cm. Whatever is on the way in (plants beside the path) lies behind
  * it, so the lines along u are flown from the far side toward it and turn back at the latest
  * there (the lateral estimate has drifted by then: every centimetre kept from it counts). */
-static float near_limit_u(const hf_planner_t *s) { return -s->search_half_m - 0.01f; }
+static float near_limit_u(const hf_planner_t *s) { return s->lead_m - s->search_half_m - 0.01f; }
 
 static float rel_along(const hf_planner_t *s, const float p[2], const float axis[2]);
 
@@ -331,14 +441,14 @@ static void raster_line(hf_planner_t *s) {
     float off = (plus ? m : -m) * s->line_spacing_m;
     float r = s->prior.head_radius_m, hs = 0.5f * s->line_spacing_m;
     float half_chord = r * r > hs * hs ? hf_sqrtf(r * r - hs * hs) : 0.0f;
-    float u_end = -(s->search_half_m - r) + half_chord - 0.01f;
+    float u_end = s->lead_m - (s->search_half_m - r) + half_chord - 0.01f;
     float c[2], d[2];
     for (int i = 0; i < 2; ++i) {
-        c[i] = s->prior.pos_m[i] + s->axis_w[i] * off;
+        c[i] = s->prior.pos_m[i] + s->axis_w[i] * off + s->axis_u[i] * s->lead_m;
         d[i] = -s->axis_u[i];
     }
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
-    s->line.length_m = s->search_half_m - u_end;
+    s->line.length_m = s->lead_m + s->search_half_m - u_end;
     line_set_near_limit(s);
 }
 
@@ -575,6 +685,12 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         s->t_start_s = in->t_s;
     }
 
+    /* since when the height setpoint is constant (the ramp test looks only then) */
+    float dz_sp = in->sp_pos_m[2] - s->sp_z_m;
+    if (dz_sp > 0.001f || dz_sp < -0.001f || !in_air(in->mode)) {
+        s->sp_z_m = in->sp_pos_m[2];
+        s->sp_z_since_s = in->t_s;
+    }
     uint32_t n = in->n_tof < HF_PLANNER_MAX_TOF ? in->n_tof : HF_PLANNER_MAX_TOF;
     for (uint32_t k = 0; k < n; ++k) track_sample(s, in, &in->tof[k]);
 
@@ -640,6 +756,9 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         }
         s->axis_w[0] = -s->axis_u[1];
         s->axis_w[1] = s->axis_u[0];
+        /* nav runs ahead of the truth along the way in (measured, docs/planner.md): where the
+         * prior's region is, nav reads this much further; the raster is shifted by it */
+        s->lead_m = hf_clampf(s->p.along_lead_fraction * dn, 0.0f, 0.1f);
         s->raster_index = 0;
         raster_line(s);
         set_phase(s, HF_PLAN_SEARCH, t);
@@ -692,7 +811,10 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
         float tgt[3] = {s->head_m[0], s->head_m[1], s->cruise_m};
         if (!s->moving) s->target_m[2] = in->sp_pos_m[2];
         tgt[2] = s->target_m[2];
-        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) set_phase(s, HF_PLAN_DESCEND, t);
+        if (steer(s, in, tgt, s->p.transit_speed_ms, out)) {
+            set_phase(s, HF_PLAN_DESCEND, t);
+            s->descend_top_m = in->sp_pos_m[2];
+        }
         break;
     }
     case HF_PLAN_DESCEND: {
@@ -700,7 +822,12 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
          * florets: no hovering there), to land_from_m above the ground height */
         predict_head(s);
         float z_end = s->ground_z_m + s->p.land_from_m;
-        float dx = s->head_m[0] - in->sp_pos_m[0], dy = s->head_m[1] - in->sp_pos_m[1];
+        /* nav runs ahead along the way in while the robot descends (measured, docs/planner.md):
+         * aim that much further in nav, growing as it goes down, so the feet meet the centre */
+        float down = hf_clampf(s->descend_top_m - in->sp_pos_m[2], 0.0f, 0.5f);
+        float lead = s->p.descent_lead_per_m * down;
+        float dx = s->head_m[0] + s->axis_u[0] * lead - in->sp_pos_m[0];
+        float dy = s->head_m[1] + s->axis_u[1] * lead - in->sp_pos_m[1];
         float k = s->p.steer_gain / s->p.update_period_s;
         if (in->sp_pos_m[2] > z_end + 0.002f) {
             float dz = z_end - in->sp_pos_m[2];
@@ -709,15 +836,17 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
             cmd_rates(out, dx * k, dy * k, -vz);
             break;
         }
-        if (head_below(s)) { /* the head is under the feet: land, cut the drive at touchdown */
+        if (landing_on_head(s)) { /* the head is under the feet: land, cut the drive at touchdown */
             cmd_base(out, HF_REQ_LAND);
             set_phase(s, HF_PLAN_LAND, t);
         } else if (s->retries_left > 0) {
             s->retries_left--;
             s->target_m[0] = in->sp_pos_m[0];
             s->target_m[1] = in->sp_pos_m[1];
-            s->target_m[2] = s->cruise_m;
-            set_phase(s, HF_PLAN_CLIMB, t); /* back up, then cross again around the estimate */
+            /* back up to the search height (the clearing is free up to it; at cruise the drift is
+             * 2.5x and the climb twice as long), then cross again around the estimate */
+            s->target_m[2] = s->search_z_m;
+            set_phase(s, HF_PLAN_CLIMB, t);
             s->moving = true;
             s->t_move_s = t;
         } else {
@@ -738,7 +867,7 @@ void hf_planner_update(hf_planner_t *s, const hf_planner_input_t *in, hf_planner
                 cmd_base(out, HF_REQ_LAND);
             }
         } else if (in->mode == HF_MODE_LANDED || in->mode == HF_MODE_DISARMED) {
-            if (head_below(s)) {
+            if (landing_on_head(s)) {
                 set_phase(s, HF_PLAN_DONE, t);
             } else if (s->retries_left > 0 && t - s->t_start_s < s->p.mission_timeout_s) {
                 s->retries_left--;
