@@ -86,6 +86,7 @@ PLANT_PARAM_FIELDS: Tuple[Tuple[str, int], ...] = (
     ("mode", 1), ("physics_hz_fast", 1), ("physics_hz_reference", 1), ("tick_hz", 1),
     ("imu_noise_at_output", 1), ("imu_rot_rpy_rad", 3), ("flow_sign_x", 1), ("flow_sign_y", 1),
     ("flow_swap_xy", 1), ("tof_offset_m", 1),
+    ("lift_noise_frac", 1), ("lift_noise_tau_s", 1), ("gust_force_n", 1), ("gust_tau_s", 1),
 )
 
 N_MODULES = 4
@@ -248,6 +249,10 @@ SCHEMA: Dict[str, Any] = {
             "lift_table_n": Num("N", (N_TABLE,), lo=0.0),
             "lift_mismatch_frac": Num("1", (N_MODULES,), lo=-0.3, hi=0.3),
             "dea_tau_s": Num("s", lo=0.0, hi=0.1),
+            "lift_noise_frac": Num("1", lo=0.0, hi=0.3,
+                                   doc="TRUE stationary SD of each module's fractional lift fluctuation "
+                                       "(first-order Gauss-Markov, independent per module)"),
+            "lift_noise_tau_s": Num("s", lo=0.0, hi=10.0, doc="its correlation time"),
             "ripple_lift_frac": Num("1", lo=0.0, hi=2.0),
             "ripple_drag_frac": Num("1", lo=0.0, hi=3.0),
             "wing_length_m": Num("m", **_POS),
@@ -264,6 +269,9 @@ SCHEMA: Dict[str, Any] = {
             "counter_force_ref_flap_hz": Num("Hz", **_POS),
             "counter_force_ref_wing_length_m": Num("m", **_POS),
             "ge_max_gain": Num("1", lo=1.0),
+            "gust_force_n": Num("N", lo=0.0, doc="TRUE stationary SD of a horizontal force disturbance on "
+                                                 "the CoM per world axis while flying (Gauss-Markov)"),
+            "gust_tau_s": Num("s", lo=0.0, hi=10.0, doc="its correlation time"),
         }
     ),
     "tether": Table(_TETHER),
@@ -852,6 +860,10 @@ class Robot:
             "flow_sign_y": flow["sign_y"],
             "flow_swap_xy": flow["swap_xy"],
             "tof_offset_m": tof["range_offset_m"],
+            "lift_noise_frac": m["lift_noise_frac"],
+            "lift_noise_tau_s": m["lift_noise_tau_s"],
+            "gust_force_n": self.data["aero"]["gust_force_n"],
+            "gust_tau_s": self.data["aero"]["gust_tau_s"],
         }
         result: Dict[str, Union[float, List[float]]] = {}
         for name, count in PLANT_PARAM_FIELDS:
@@ -1312,6 +1324,10 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         direct[k] = f"sim.{k}"
     direct["imu_rot_rpy_rad"] = "sensors.imu.rot_rpy_rad"
     direct["tof_offset_m"] = "sensors.tof.range_offset_m"
+    direct["lift_noise_frac"] = "modules.lift_noise_frac"
+    direct["lift_noise_tau_s"] = "modules.lift_noise_tau_s"
+    direct["gust_force_n"] = "aero.gust_force_n"
+    direct["gust_tau_s"] = "aero.gust_tau_s"
     for k in ("sign_x", "sign_y", "swap_xy"):
         direct[f"flow_{k}"] = f"sensors.flow.{k}"
     if "inertia_kgm2" in ident:

@@ -232,6 +232,7 @@ static void imu_substep_sampled(hfsim_sim_t *s, hf_input_t *in) {
 void hfsim_reset(hfsim_sim_t *s, uint64_t seed) {
     s->seed = seed;
     hfsim_plant_reset(&s->plant);
+    hfsim_plant_seed(&s->plant, seed);
     hfsim_imu_init(&s->imu, &s->p, seed);
     hfsim_tof_init(&s->tof, &s->p, seed);
     hfsim_flow_init(&s->flow, &s->p, seed);

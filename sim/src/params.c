@@ -87,6 +87,10 @@ static const hfsim_field_t fields[] = {
     F(flow_sign_y),
     F(flow_swap_xy),
     F(tof_offset_m),
+    F(lift_noise_frac),
+    F(lift_noise_tau_s),
+    F(gust_force_n),
+    F(gust_tau_s),
 };
 
 const hfsim_field_t *hfsim_param_fields(size_t *count) {

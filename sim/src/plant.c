@@ -9,6 +9,10 @@
 
 #include <mujoco/mujoco.h>
 
+#include "sensors/sensor_util.h"
+
+#define DIST_TAG 0x444953ull /* "DIS": the disturbances' stream, apart from the sensors' */
+
 #define PI 3.14159265358979323846
 
 /* ---------------------------------------------------------------------------------------------
@@ -403,6 +407,19 @@ int hfsim_plant_init(hfsim_plant_t *pl, const hfsim_params_t *p, const char *xml
     pl->hover_lift_n = p->mass_kg * (gn > 0.0 ? gn : 9.80665) / HFSIM_MODULES;
     pl->lift_max_n = 0.0;
     for (int i = 0; i < HFSIM_MODULES; ++i) pl->lift_max_n += p->lift_table_n[i][HFSIM_TABLE - 1];
+    /* the disturbances' per-tick AR(1) coefficients (off: sigma <= 0 or tau <= 0) */
+    const double dt_tick = 1.0 / p->tick_hz;
+    pl->lift_noise_phi = pl->lift_noise_kick = 0.0;
+    pl->gust_phi = pl->gust_kick = 0.0;
+    if (p->lift_noise_frac > 0.0 && p->lift_noise_tau_s > 0.0) {
+        pl->lift_noise_phi = exp(-dt_tick / p->lift_noise_tau_s);
+        pl->lift_noise_kick = p->lift_noise_frac * sqrt(-expm1(-2.0 * dt_tick / p->lift_noise_tau_s));
+    }
+    if (p->gust_force_n > 0.0 && p->gust_tau_s > 0.0) {
+        pl->gust_phi = exp(-dt_tick / p->gust_tau_s);
+        pl->gust_kick = p->gust_force_n * sqrt(-expm1(-2.0 * dt_tick / p->gust_tau_s));
+    }
+    pl->dist_seed = 0;
     pl->lag_k = p->dea_tau_s > 0.0 ? -expm1(-pl->h / p->dea_tau_s) : 1.0;
     pl->lag_mean_k = p->dea_tau_s > 0.0 ? pl->lag_k * p->dea_tau_s / pl->h : 0.0;
     hfsim_plant_reset(pl);
@@ -430,6 +447,7 @@ void hfsim_plant_reset(hfsim_plant_t *pl) {
     }
     pl->phase_tick_rad = 0.0;
     pl->t_tick_s = 0.0;
+    pl->drive_on = 0;
     memset(pl->force_w, 0, sizeof(pl->force_w));
     memset(pl->torque_w, 0, sizeof(pl->torque_w));
     memset(pl->rip_sf_c2, 0, sizeof(pl->rip_sf_c2));
@@ -440,6 +458,31 @@ void hfsim_plant_reset(hfsim_plant_t *pl) {
     read_truth(pl, &pl->x);
     pl->x_prev = pl->x;
     imu_prepare(pl);
+    hfsim_plant_seed(pl, pl->dist_seed);
+}
+
+void hfsim_plant_seed(hfsim_plant_t *pl, uint64_t seed) {
+    const hfsim_params_t *p = &pl->p;
+    pl->dist_seed = seed;
+    hfsim_sensor_seed(&pl->dist_rng, seed, DIST_TAG);
+    /* stationary start: the process has run forever before t = 0 (a zero start would make the
+     * first ~3 tau of every flight quieter than the rest) */
+    const int lift_on = pl->lift_noise_kick > 0.0, gust_on = pl->gust_kick > 0.0;
+    for (int i = 0; i < HFSIM_MODULES; ++i)
+        pl->lift_noise[i] = lift_on ? p->lift_noise_frac * hfsim_rng_normal(&pl->dist_rng) : 0.0;
+    for (int k = 0; k < 2; ++k) pl->gust_n[k] = gust_on ? p->gust_force_n * hfsim_rng_normal(&pl->dist_rng) : 0.0;
+}
+
+/* One tick of the disturbances (exact AR(1) of the Gauss-Markov processes over 1 / tick_hz). The
+ * draws are made whether or not the drive is on, so the realisation does not depend on when the
+ * robot takes off. */
+static void disturbance_tick(hfsim_plant_t *pl) {
+    if (pl->lift_noise_kick > 0.0)
+        for (int i = 0; i < HFSIM_MODULES; ++i)
+            pl->lift_noise[i] = pl->lift_noise_phi * pl->lift_noise[i] + pl->lift_noise_kick * hfsim_rng_normal(&pl->dist_rng);
+    if (pl->gust_kick > 0.0)
+        for (int k = 0; k < 2; ++k)
+            pl->gust_n[k] = pl->gust_phi * pl->gust_n[k] + pl->gust_kick * hfsim_rng_normal(&pl->dist_rng);
 }
 
 void hfsim_plant_set_state(hfsim_plant_t *pl, const double pos[3], const double quat[4],
@@ -475,6 +518,8 @@ void hfsim_plant_begin_tick(hfsim_plant_t *pl, const hf_output_t *out) {
     double ph = out ? (double)out->phase_rad : 0.0;
     pl->phase_tick_rad = isfinite(ph) ? ph : 0.0;
     pl->t_tick_s = pl->t_s;
+    pl->drive_on = out && out->drive_enabled;
+    disturbance_tick(pl);
 
     /* ground effect: one downward ray per module lift centre, once per tick (the height changes
      * by < 0.2 mm per tick at 10 cm/s; docs/model.md) */
@@ -572,7 +617,8 @@ void hfsim_plant_substep(hfsim_plant_t *pl) {
         const double mean = cmd + (a0 - cmd) * pl->lag_mean_k;
         pl->amp_v[i] = a0 + (cmd - a0) * pl->lag_k;
         pl->lift0_n[i] = hfsim_table_lift(p, i, mean);
-        pl->lift_n[i] = pl->lift0_n[i] * pl->ge_gain[i];
+        const double gain = 1.0 + pl->lift_noise[i]; /* at 0 for e_i < -1 (1/sigma sigmas): no negative lift */
+        pl->lift_n[i] = pl->lift0_n[i] * pl->ge_gain[i] * (gain > 0.0 ? gain : 0.0);
     }
     ripple_coefficients(pl);
 
@@ -615,6 +661,11 @@ void hfsim_plant_substep(hfsim_plant_t *pl) {
     F[0] += -p->tether_k_n_per_m * (qp[0] - p->tether_anchor_m[0]) - p->tether_c_n_s_per_m * v[0];
     F[1] += -p->tether_k_n_per_m * (qp[1] - p->tether_anchor_m[1]) - p->tether_c_n_s_per_m * v[1];
     F[2] += -p->tether_weight_n;
+    /* gust (world horizontal), while the drive is on */
+    if (pl->drive_on) {
+        F[0] += pl->gust_n[0];
+        F[1] += pl->gust_n[1];
+    }
 
     /* the wrench as the free joint's generalized force: the force (world) on its translational
      * dofs, the torque about the body origin = CoM in BODY axes on its rotational ones: what

@@ -343,6 +343,159 @@ static void test_errors(void) {
     printf("errors: e.g. \"%s\"\n", err);
 }
 
+
+/* The disturbances (plant.h): first-order Gauss-Markov processes advanced once per tick.
+ * Statistics over 1e6 ticks (2083 s): lift noise tau 40 ms = 19.2 ticks, so ~2.6e4 independent
+ * stretches of 2 tau and the sample SD is within ~0.5 % (1 sigma) of sigma: bound 3 %; the
+ * lag-tau autocorrelation (exp(-1) = 0.368) has a ~0.006 SD: tau from it within 5 %. Gust tau
+ * 0.3 s = 144 ticks: ~3500 stretches, SD within ~1.2 %: bound 5 %, tau within 10 %. The mean
+ * must be within 4 standard errors (SE = sigma sqrt(2 tau / T)). */
+static void gm_stats(const double *x, long n, long lag, double *mean, double *sd, double *rho) {
+    double m = 0.0, v = 0.0, c = 0.0;
+    for (long i = 0; i < n; ++i) m += x[i];
+    m /= (double)n;
+    for (long i = 0; i < n; ++i) v += (x[i] - m) * (x[i] - m);
+    for (long i = 0; i + lag < n; ++i) c += (x[i] - m) * (x[i + lag] - m);
+    *mean = m;
+    *sd = sqrt(v / (double)(n - 1));
+    *rho = (c / (double)(n - lag)) / (v / (double)n);
+}
+
+static void test_disturbance_statistics(void) {
+    hfsim_params_t p;
+    fixture_params(&p);
+    p.ge_radius_m = 0.0; /* no rays: only the disturbances matter here */
+    p.lift_noise_frac = 0.05;
+    p.lift_noise_tau_s = 0.04;
+    p.gust_force_n = 1e-4;
+    p.gust_tau_s = 0.3;
+    char err[512];
+    CHECK_MSG(hfsim_plant_init(&pl, &p, fixture_mjcf(1, 1), NULL, err, sizeof err) == 0, "%s", err);
+    hfsim_plant_seed(&pl, 11);
+    const long n = 1000000;
+    double *e = malloc(sizeof(double) * (size_t)n), *g = malloc(sizeof(double) * (size_t)n);
+    CHECK(e && g);
+    if (!e || !g) return;
+    hf_output_t out;
+    memset(&out, 0, sizeof out);
+    for (long k = 0; k < n; ++k) {
+        hfsim_plant_begin_tick(&pl, &out);
+        e[k] = pl.lift_noise[2];
+        g[k] = pl.gust_n[0];
+    }
+    const double tick = 1.0 / p.tick_hz;
+    double m, sd, rho;
+    const long lag_e = (long)floor(p.lift_noise_tau_s / tick + 0.5);
+    gm_stats(e, n, lag_e, &m, &sd, &rho);
+    const double tau_e = -(double)lag_e * tick / log(rho);
+    printf("    lift noise: mean %.5f sd %.5f (%.5f) tau %.4f s (%.4f)\n", m, sd, p.lift_noise_frac, tau_e,
+           p.lift_noise_tau_s);
+    CHECK(fabs(sd / p.lift_noise_frac - 1.0) < 0.03);
+    CHECK(fabs(tau_e / p.lift_noise_tau_s - 1.0) < 0.05);
+    CHECK(fabs(m) < 4.0 * p.lift_noise_frac * sqrt(2.0 * p.lift_noise_tau_s / ((double)n * tick)));
+    const long lag_g = (long)floor(p.gust_tau_s / tick + 0.5);
+    gm_stats(g, n, lag_g, &m, &sd, &rho);
+    const double tau_g = -(double)lag_g * tick / log(rho);
+    printf("    gust: mean %.3g sd %.4g N (%.4g) tau %.4f s (%.4f)\n", m, sd, p.gust_force_n, tau_g, p.gust_tau_s);
+    CHECK(fabs(sd / p.gust_force_n - 1.0) < 0.05);
+    CHECK(fabs(tau_g / p.gust_tau_s - 1.0) < 0.10);
+    CHECK(fabs(m) < 4.0 * p.gust_force_n * sqrt(2.0 * p.gust_tau_s / ((double)n * tick)));
+    free(e);
+    free(g);
+    hfsim_plant_free(&pl);
+}
+
+/* Reproducible from the seed: the same seed gives the same values bit for bit (reset restarts
+ * the seeded sequence), another seed other values. The modules' processes are independent: the
+ * correlation of modules 0 and 1 over 2e5 ticks (~5200 independent stretches of 2 tau, SE of a
+ * zero correlation 0.014) below 0.05 (3.6 SE). */
+static void test_disturbance_seeded(void) {
+    hfsim_params_t p;
+    fixture_params(&p);
+    p.ge_radius_m = 0.0;
+    p.lift_noise_frac = 0.05;
+    p.lift_noise_tau_s = 0.04;
+    p.gust_force_n = 1e-4;
+    p.gust_tau_s = 0.3;
+    char err[512];
+    CHECK_MSG(hfsim_plant_init(&pl, &p, fixture_mjcf(1, 1), NULL, err, sizeof err) == 0, "%s", err);
+    hf_output_t out;
+    memset(&out, 0, sizeof out);
+    enum { N = 2000 };
+    static double a[N][6], b[N][6];
+    double (*runs[2])[6] = {a, b};
+    for (int r = 0; r < 2; ++r) {
+        if (r == 0) hfsim_plant_seed(&pl, 5);
+        else hfsim_plant_reset(&pl); /* restarts the last seed's sequence */
+        for (int k = 0; k < N; ++k) {
+            hfsim_plant_begin_tick(&pl, &out);
+            for (int i = 0; i < 4; ++i) runs[r][k][i] = pl.lift_noise[i];
+            runs[r][k][4] = pl.gust_n[0];
+            runs[r][k][5] = pl.gust_n[1];
+        }
+    }
+    CHECK(memcmp(a, b, sizeof a) == 0);
+    hfsim_plant_seed(&pl, 6);
+    hfsim_plant_begin_tick(&pl, &out);
+    CHECK(pl.lift_noise[0] != a[0][0] && pl.gust_n[0] != a[0][4]);
+    /* independence of module 0 and 1 over a long run */
+    hfsim_plant_seed(&pl, 6);
+    double s01 = 0.0, s00 = 0.0, s11 = 0.0;
+    for (long k = 0; k < 200000; ++k) {
+        hfsim_plant_begin_tick(&pl, &out);
+        s01 += pl.lift_noise[0] * pl.lift_noise[1];
+        s00 += pl.lift_noise[0] * pl.lift_noise[0];
+        s11 += pl.lift_noise[1] * pl.lift_noise[1];
+    }
+    CHECK(fabs(s01 / sqrt(s00 * s11)) < 0.05);
+    hfsim_plant_free(&pl);
+}
+
+/* Where the disturbances act: module i's applied lift is L0_i G_i (1 + e_i) (to rounding), the
+ * counter-force keeps L0_i, and the gust is the whole horizontal force on a robot at rest with
+ * equal module lifts (the tilted axes' horizontal parts cancel; no velocity, no drag; tether at
+ * its anchor) -- within 1e-12 N, rounding of ~1e-3 N terms -- and absent with the drive off. */
+static void test_disturbance_applied(void) {
+    hfsim_params_t p;
+    fixture_params(&p);
+    p.gust_force_n = 1e-4;
+    p.gust_tau_s = 0.3;
+    char err[512];
+    CHECK_MSG(hfsim_plant_init(&pl, &p, fixture_mjcf(0, 0), NULL, err, sizeof err) == 0, "%s", err);
+    hfsim_plant_seed(&pl, 3);
+    hf_output_t out;
+    memset(&out, 0, sizeof out);
+    hfsim_plant_begin_tick(&pl, &out);
+    hfsim_plant_substep(&pl);
+    CHECK(pl.force_w[0] == 0.0 && pl.force_w[1] == 0.0); /* drive off: no gust */
+    hfsim_plant_reset(&pl);
+    out.drive_enabled = true;
+    for (int i = 0; i < 4; ++i) out.amplitude_v[i] = 800.0f;
+    hfsim_plant_begin_tick(&pl, &out);
+    const double gx = pl.gust_n[0], gy = pl.gust_n[1];
+    hfsim_plant_substep(&pl);
+    CHECK(fabs(gx) > 1e-7);
+    CHECK(fabs(pl.force_w[0] - gx) < 1e-12 && fabs(pl.force_w[1] - gy) < 1e-12);
+    hfsim_plant_free(&pl);
+
+    p.gust_force_n = 0.0;
+    p.lift_noise_frac = 0.05;
+    p.lift_noise_tau_s = 0.04;
+    CHECK_MSG(hfsim_plant_init(&pl, &p, fixture_mjcf(0, 0), NULL, err, sizeof err) == 0, "%s", err);
+    hfsim_plant_seed(&pl, 3);
+    hfsim_plant_begin_tick(&pl, &out);
+    hfsim_plant_substep(&pl);
+    int differ = 0;
+    for (int i = 0; i < 4; ++i) {
+        const double want = pl.lift0_n[i] * pl.ge_gain[i] * (1.0 + pl.lift_noise[i]);
+        CHECK(fabs(pl.lift_n[i] - want) <= 1e-15 * want);
+        CHECK(pl.lift_noise[i] != 0.0);
+        if (pl.lift_noise[i] != pl.lift_noise[0]) differ = 1;
+    }
+    CHECK(differ);
+    hfsim_plant_free(&pl);
+}
+
 int main(void) {
     RUN_TEST(test_param_table);
     RUN_TEST(test_tables);
@@ -352,5 +505,8 @@ int main(void) {
     RUN_TEST(test_contact_free_substeps_are_exact);
     RUN_TEST(test_dea_lag_discretisation);
     RUN_TEST(test_errors);
+    RUN_TEST(test_disturbance_statistics);
+    RUN_TEST(test_disturbance_seeded);
+    RUN_TEST(test_disturbance_applied);
     return hf_test_finish();
 }

@@ -26,6 +26,13 @@
  *                    component along a_i, b_i = drag_n_s_per_m / 4 * sqrt(L0_i / (m g / 4))
  *   damping:         -rot_damping_nms (.) w (body), rotated to world
  *   tether:          -k (p - anchor)_xy - c v_xy horizontally, -tether_weight_n vertically
+ *   disturbances:    L_i -> L_i (1 + e_i) (lift noise, after the ground effect; the counter-force
+ *                    keeps the noise-free L0_i), and a horizontal gust force g (world x, y) while
+ *                    the drive is on; e_i and g are first-order Gauss-Markov processes
+ *                    x <- phi x + sigma sqrt(1 - phi^2) N(0, 1), phi = exp(-1 / (tick_hz tau)),
+ *                    advanced at each tick start (hfsim_plant_begin_tick) and held over its
+ *                    substeps, started from their stationary distribution N(0, sigma^2), drawn
+ *                    from their own random stream (hfsim_plant_seed: the simulator seed)
  * torque about the CoM = sum r_i x F_i + the damping.
  *
  * In fast mode the ripple is not integrated; hfsim_plant_ripple() gives its analytic steady-state
@@ -74,6 +81,16 @@ typedef struct {
     double lag_k;                   /* 1 - exp(-h / tau) */
     double lag_mean_k;              /* (tau / h) (1 - exp(-h / tau)): the substep mean's weight of A0 - cmd */
 
+    /* stochastic disturbances (sim.h lift_noise_*, gust_*): their stream, the current values
+     * (lift_noise[i]: fractional; gust_n: world x, y force) and the per-tick AR(1) coefficients */
+    hfsim_rng_t dist_rng;
+    uint64_t dist_seed;
+    double lift_noise[HFSIM_MODULES];
+    double gust_n[2];
+    double lift_noise_phi, lift_noise_kick;
+    double gust_phi, gust_kick;
+    int drive_on;                   /* the current tick's drive_enabled (the gust acts only then) */
+
     /* last applied wrench (world, about the CoM), for logs and tests */
     double force_w[3], torque_w[3];
 
@@ -113,8 +130,12 @@ typedef struct {
 int hfsim_plant_init(hfsim_plant_t *pl, const hfsim_params_t *p, const char *xml,
                      const char *asset_dir, char *err, size_t err_size);
 void hfsim_plant_free(hfsim_plant_t *pl);
-/* Back to the model's initial configuration, at rest, drive off, t = 0. */
+/* Back to the model's initial configuration, at rest, drive off, t = 0 (the disturbances
+ * restart from the last seed: hfsim_plant_seed). */
 void hfsim_plant_reset(hfsim_plant_t *pl);
+/* Seed the disturbances' random stream and draw their stationary initial values (init seeds 0;
+ * hfsim_reset seeds the simulator's seed). */
+void hfsim_plant_seed(hfsim_plant_t *pl, uint64_t seed);
 /* Set the free body's state (any argument may be NULL: kept); velocity world, rate body. */
 void hfsim_plant_set_state(hfsim_plant_t *pl, const double pos[3], const double quat[4],
                            const double vel[3], const double omega_body[3]);

@@ -131,6 +131,18 @@ typedef struct {
     double flow_swap_xy;
     double tof_offset_m;             /* TRUE range offset added to every valid ToF reading (the
                                         calibration's cal.tof_offset_m subtracts its estimate) */
+    /* stochastic disturbances (plant.h, "disturbances"): first-order Gauss-Markov processes,
+     * stationary from t = 0, advanced once per tick (zero-order hold over the tick's substeps, so
+     * fast and reference mode see the same realisation), from the simulator seed.
+     * Lift: module i's lift is L_i (1 + e_i), e_i independent per module, stationary SD
+     * lift_noise_frac, correlation time lift_noise_tau_s (0 or a non-positive tau: off).
+     * Gust: a horizontal force (world x, y, independent) on the CoM, stationary SD gust_force_n
+     * per axis, correlation time gust_tau_s; applied only while the drive is on (a flow the
+     * robot's own wake and the arena's air make, not a push on a resting robot). */
+    double lift_noise_frac;
+    double lift_noise_tau_s;
+    double gust_force_n;
+    double gust_tau_s;
 } hfsim_params_t;
 
 typedef struct {
