@@ -86,16 +86,34 @@ SENSITIVITY: Tuple[Tuple[str, str], ...] = (
     ("dea_tau_s", "actuator lag"),
     ("inertia_kgm2", "inertia"),
     ("drag_n_s_per_m", "damping (counter-force)"),
+    ("lift_noise_frac", "lift noise"),
+    ("gust_force_n", "gust"),
 )
 SENSITIVITY_FACTORS = (0.5, 1.5)
 SENSITIVITY_METRICS = ("lateral_rms_cm", "altitude_rms_cm", "est_lateral_rms_cm", "est_attitude_rms_deg",
                        "est_rate_rms_dps", "lateral_drift_cm", "max_speed_cms")
 SENSITIVITY_EXPERIMENTS = ("hover_5cm", "setpoint_40cm")
-# The calibration (robots/hsiao2026.toml, sensors.imu.acc_bias_ms2, docs/experiments.md): the
-# horizontal accelerometer offset scaled by k along the prior's direction, fitted on hover_5cm
-# with the paper stack. The report re-flies the sweep and the other experiments with the prior.
-CALIBRATION = {"param": "acc_bias_ms2", "prior": (0.08, -0.05, 0.12), "sweep_k": (1.0, 2.0, 2.4, 2.6, 2.8, 3.0),
-               "experiment": "hover_5cm", "target": ("lateral_rms_cm", 3.24)}
+# The calibration (robots/hsiao2026.toml, docs/experiments.md "Calibration"): the plant's two
+# stochastic disturbances, fitted on hover_5cm with the paper stack -- modules.lift_noise_frac to
+# the altitude RMS, aero.gust_force_n to the lateral RMS -- with the accelerometer offset at its
+# prior. The report re-flies the sweep (each row: plant overrides on top of the description) and
+# every other experiment without the disturbances, to show what they do to the predictions.
+CALIBRATION = {
+    "experiment": "hover_5cm",
+    "params": ("lift_noise_frac", "gust_force_n"),
+    "targets": {"lateral_rms_cm": 3.24, "altitude_rms_cm": 0.25},
+    "sweep": (
+        ("no disturbances (the plant before)", {"lift_noise_frac": 0.0, "gust_force_n": 0.0}),
+        ("lift noise only", {"gust_force_n": 0.0}),
+        ("gust 0.25 mN", {"gust_force_n": 0.25e-3}),
+        ("gust 0.30 mN", {"gust_force_n": 0.30e-3}),
+        ("calibrated (the description)", {}),
+        ("gust 0.40 mN", {"gust_force_n": 0.40e-3}),
+        ("old trim: acc. offset x2.6, lift noise, no gust", {"acc_bias_ms2": [0.208, -0.13, 0.12],
+                                                             "gust_force_n": 0.0}),
+    ),
+    "without": {"lift_noise_frac": 0.0, "gust_force_n": 0.0},
+}
 
 # the flow sensor reading beyond its datasheet's 7.4 rad/s (paper-results.md: "say which the twin
 # assumes, and show what each choice does")
@@ -371,8 +389,8 @@ def run_report(repeats: int = 5, out: Optional[str] = "out/report", json_path: O
     n_total = len(names) * len(variants) * len(seeds)
     n_total += len(s_names) * len(SENSITIVITY) * len(SENSITIVITY_FACTORS) * len(s_seeds)
     n_total += len(fr_names) * 2 * len(seeds) + 2 * len(seeds)  # + the onboard hover_5cm (Fig. 8A)
-    ks = CALIBRATION["sweep_k"] if not short else (1.0,)
-    n_total += len(ks) * len(seeds) * ("hover_5cm" in names) + (len(names) - ("hover_5cm" in names)) * len(seeds)
+    sweep = CALIBRATION["sweep"] if not short else CALIBRATION["sweep"][:1]
+    n_total += len(sweep) * len(seeds) * ("hover_5cm" in names) + (len(names) - ("hover_5cm" in names)) * len(seeds)
     prog = Progress(n_total, enabled=progress)
     cal_cache: Dict[Any, Any] = {}
     t0 = time.time()
@@ -410,22 +428,21 @@ def run_report(repeats: int = 5, out: Optional[str] = "out/report", json_path: O
                                   plant_overrides={"flow_max_rate_rads": lim})
             flow_range[name][v.key] = summarise(rows)
 
-    # the calibration: hover_5cm over the values tried, every other experiment with the prior
-    calib: Dict[str, Any] = {"sweep": [], "prior": {}}
-    prior = list(CALIBRATION["prior"])
+    # the calibration: hover_5cm over the values tried, every other experiment without the disturbances
+    calib: Dict[str, Any] = {"sweep": [], "without": {}}
     if "hover_5cm" in names:
-        for k in ks:
-            po = {"acc_bias_ms2": [prior[0] * k, prior[1] * k, prior[2]]}
-            rows, _ = fly_variant("hover_5cm", variants[0], seeds, short=short, progress=prog, plant_overrides=po)
-            calib["sweep"].append({"k": k, "acc_bias_ms2": po["acc_bias_ms2"], "summary": summarise(rows)})
+        for label, po in sweep:
+            rows, _ = fly_variant("hover_5cm", variants[0], seeds, short=short, progress=prog,
+                                  plant_overrides=dict(po) or None)
+            calib["sweep"].append({"label": label, "plant_overrides": dict(po), "summary": summarise(rows)})
     for name in names:
         if name == "hover_5cm":
             continue
         rows, _ = fly_variant(name, variants[0], seeds, short=short, progress=prog,
-                              plant_overrides={"acc_bias_ms2": prior})
-        calib["prior"][name] = summarise(rows)
+                              plant_overrides=dict(CALIBRATION["without"]))
+        calib["without"][name] = summarise(rows)
     if "hover_5cm" in names:
-        calib["prior"]["hover_5cm"] = calib["sweep"][0]["summary"]
+        calib["without"]["hover_5cm"] = calib["sweep"][0]["summary"]
 
     # sensitivity (paper stack: the fidelity question), common seeds
     sens: Dict[str, Dict[str, Any]] = {}
@@ -493,10 +510,12 @@ def _json_doc(result: Mapping[str, Any]) -> Dict[str, Any]:
     doc["flow_range"] = {n: {k: _clean(v) for k, v in d.items()} for n, d in result["flow_range"].items()}
     cal = result.get("calibration") or {}
     doc["calibration"] = {
-        "param": CALIBRATION["param"], "prior": list(CALIBRATION["prior"]),
-        "sweep": [{"k": r["k"], "acc_bias_ms2": r["acc_bias_ms2"],
-                   "lateral_rms_cm": r["summary"]["lateral_rms_cm"]} for r in cal.get("sweep", [])],
-        "prior_lateral_rms_cm": {n: s["lateral_rms_cm"] for n, s in cal.get("prior", {}).items()}}
+        "experiment": CALIBRATION["experiment"], "params": list(CALIBRATION["params"]),
+        "sweep": [{"label": r["label"], "plant_overrides": r["plant_overrides"],
+                   **{k: r["summary"].get(k) for k in ("lateral_rms_cm", "altitude_rms_cm", "est_lateral_rms_cm",
+                                                       "lateral_drift_cm")}} for r in cal.get("sweep", [])],
+        "without_disturbances": {n: {k: s.get(k) for k in ("lateral_rms_cm", "altitude_rms_cm")}
+                                 for n, s in cal.get("without", {}).items()}}
     return doc
 
 
@@ -589,38 +608,40 @@ def write_markdown(out: Path, result: Mapping[str, Any], flights: Mapping[Tuple[
 
     # calibration
     cal = result.get("calibration") or {}
-    if cal.get("sweep") or cal.get("prior"):
+    if cal.get("sweep") or cal.get("without"):
         from .robot import load_robot as _lr
 
-        now = _lr("hsiao2026", "without_mcu").plant_params()["acc_bias_ms2"]
+        pp = _lr("hsiao2026", "without_mcu").plant_params()
         L.append("## Calibration (hover_5cm, paper stack) and what it does to the predictions")
         L.append("")
-        L.append(f"One parameter: the accelerometer's horizontal zero-g offset `sensors.imu.acc_bias_ms2` along the "
-                 f"prior's direction (prior {list(CALIBRATION['prior'])} m/s^2; the description now holds {now}). "
-                 "hover_5cm with the paper stack, the values tried:")
+        L.append("Two parameters, the plant's stochastic disturbances: `modules.lift_noise_frac` (to the altitude "
+                 "RMS) and `aero.gust_force_n` (to the lateral RMS), with the accelerometer offset at its prior "
+                 f"(the description: lift noise {pp['lift_noise_frac']:g}, tau {pp['lift_noise_tau_s']:g} s; gust "
+                 f"{pp['gust_force_n'] * 1e3:g} mN, tau {pp['gust_tau_s']:g} s; acc_bias_ms2 {pp['acc_bias_ms2']}). "
+                 "hover_5cm with the paper stack, the variants tried (plant overrides on top of the description):")
         L.append("")
-        head = ["k", "acc_bias_ms2", "apparent tilt (deg)"] + [k for k in ("lateral_rms_cm", "est_lateral_rms_cm",
-                                                                          "lateral_drift_cm", "altitude_rms_cm")]
+        keys = ("lateral_rms_cm", "altitude_rms_cm", "est_lateral_rms_cm", "est_altitude_rms_cm", "lateral_drift_cm")
+        head = ["variant", "overrides"] + list(keys)
         rows = []
         for r in cal.get("sweep", []):
-            b = r["acc_bias_ms2"]
-            tilt = math.degrees(math.atan(math.hypot(b[0], b[1]) / 9.80665))
-            rows.append([f"{r['k']:g}", "[" + ", ".join(f"{x:.3f}" for x in b) + "]", f"{tilt:.2f}"]
-                        + [_pm(r["summary"], k) for k in head[3:]])
-        rows.append(["paper", "", "", "3.24", "1.8", "2.0", "0.25"])
+            po = ", ".join(f"{k} {v}" for k, v in r["plant_overrides"].items()) or "—"
+            rows.append([r["label"], po] + [_pm(r["summary"], k) for k in keys])
+        rows.append(["paper", "", "3.24", "0.25", "1.8", "0.1", "2.0"])
         L.append(format_table(rows, head=head, markdown=True))
         L.append("")
-        L.append("Every other experiment is a prediction. Lateral RMS with the prior and with the calibrated value "
-                 "(paper stack, same seeds) against the paper:")
+        L.append("Every other experiment is a prediction. Paper stack, same seeds, without the disturbances (the "
+                 "plant before them) and with them (the description), against the paper:")
         L.append("")
-        head = ["experiment", "paper", "prior", "prior / paper", "calibrated", "calibrated / paper"]
+        head = ["experiment", "figure", "paper", "without", "without / paper", "with", "with / paper"]
         rows = []
-        for name, s0 in cal.get("prior", {}).items():
-            pv = ex.PAPER.get(name, {}).get("lateral_rms_cm")
+        for name, s0 in cal.get("without", {}).items():
             s1 = allres[name]["paper"]
-            rows.append([name, f"{pv:g}" if pv else "—", _pm(s0, "lateral_rms_cm"),
-                         _ratio(s0["lateral_rms_cm"], float(pv)) if pv else "—", _pm(s1, "lateral_rms_cm"),
-                         _ratio(s1["lateral_rms_cm"], float(pv)) if pv else "—"])
+            for k in ("lateral_rms_cm", "altitude_rms_cm"):
+                pv = ex.PAPER.get(name, {}).get(k)
+                if pv is None or k not in s0:
+                    continue
+                rows.append([name, k, f"{pv:g}", _pm(s0, k), _ratio(s0[k], float(pv)), _pm(s1, k),
+                             _ratio(s1[k], float(pv))])
         L.append(format_table(rows, head=head, markdown=True))
         L.append("")
 

@@ -378,6 +378,11 @@ SCHEMA: Dict[str, Any] = {
     "controller": Table(
         {
             "yaw_torque_margin_frac": Num("1", lo=0.0, hi=1.0, lo_open=True),
+            # the hoverfly stack's lateral position gains on this robot (the paper stack keeps
+            # the C defaults; docs/experiments.md, "Improvement")
+            "hoverfly_kp_xy": Num("1/s^2", required=False, **_POS, doc="hoverfly stack: position.kp_xy"),
+            "hoverfly_kd_xy": Num("1/s", required=False, **_POS, doc="hoverfly stack: position.kd_xy"),
+            "hoverfly_ki_xy": Num("1/s^3", required=False, lo=0.0, doc="hoverfly stack: position.ki_xy"),
         }
     ),
     # the hoverfly stack's estimator settings this robot needs (docs/experiments.md)
@@ -1270,6 +1275,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     }
     if "estimator" in data:
         hover_only["lateral.accel_noise_ms2"] = data["estimator"]["lateral_accel_noise_ms2"]
+    for k in ("kp_xy", "kd_xy", "ki_xy"):
+        if f"hoverfly_{k}" in data["controller"]:
+            hover_only[f"position.{k}"] = data["controller"][f"hoverfly_{k}"]
     derived["firmware_common"] = common
     derived["firmware_hoverfly"] = hover_only
 
@@ -1369,6 +1377,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         "flow.latency_s": S["sensors.flow.latency_s"],
         "flow.max_rate_rads": S["sensors.flow.max_rate_rads"],
         "lateral.accel_noise_ms2": S.get("estimator.lateral_accel_noise_ms2", ""),
+        "position.kp_xy": S.get("controller.hoverfly_kp_xy", ""),
+        "position.kd_xy": S.get("controller.hoverfly_kd_xy", ""),
+        "position.ki_xy": S.get("controller.hoverfly_ki_xy", ""),
         "cal.gyro_bias_rads": "derived: sensors.imu gyro_bias + drive_frac(hover) x gyro_bias_flap + "
                               "calibration.gyro_bias_residual_rads (a bias estimated from a prior flight)",
         "cal.trim_roll_rad": S["calibration.trim_roll_rad"],
