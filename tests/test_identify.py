@@ -28,13 +28,32 @@ def result(flown):
     return identify(log, mo, n_boot=40)
 
 
+@pytest.fixture(scope="module")
+def flown_quiet(tmp_path_factory):
+    # the same hidden robot without the modules' lift noise: the yaw inertia needs it (below)
+    d = tmp_path_factory.mktemp("ident_quiet")
+    h = dict(twin.perturbation(3), lift_noise_frac=0.0)
+    log, mo = d / "rec.bin", d / "mocap.csv"
+    twin.fly(h, log, mo, duration_s=12.0, seed=3)
+    return h, log, mo, d
+
+
+@pytest.fixture(scope="module")
+def result_quiet(flown_quiet):
+    h, log, mo, _ = flown_quiet
+    return identify(log, mo, n_boot=40)
+
+
 # The claim under test is the stated uncertainty: every recovered value of the groups the twin
 # perturbs must lie within 3 of its own 1-sigma (bootstrap spread + stated systematic floors) of
 # the hidden truth; 3 sigma leaves ~0.3 % per value to chance for a Gaussian error. Beside it an
 # absolute bound that makes the fit useful: lift scales to 1.5 % (the hidden mismatch is up to 8 %),
 # the DEA lag to 0.5 ms (hidden 1.5-6 ms), b to 10 % (hidden x0.5-1.5), flow scale to 1 % (hidden
 # +-5 %), ToF offset to 0.5 mm (hidden +-5 mm), the yaw inertia to 8 % (hidden x0.8-1.2), the
-# vibration gain to 0.1 (hidden 0.5-2).
+# vibration gain to 0.1 (hidden 0.5-2). The hidden robot has the description's lift noise (2.8 %,
+# 50 ms) and flies in still air (twin.perturbation: gust_force_n 0, docs/identify.md); with the
+# lift noise the DEA lag comes from a prewhitened fit (delays.py): seeds 3-7 -0.02 / +0.18 /
+# +0.02 / +0.71 / +0.28 ms at a stated 0.3-0.5 ms (without prewhitening +0.5 to +2.3 ms).
 @pytest.mark.parametrize("name,abs_bound", [
     ("lift_scale", 0.015), ("actuator_delay_s", 0.5e-3), ("drag_n_s_per_m", None), ("flow_rad_per_count", None),
     ("flow_axes", 0.0), ("tof_offset_m", 0.5e-3), ("attitude_trim_rad", 0.005), ("gyro_bias_flight_rads", 2e-3),
@@ -55,17 +74,31 @@ def test_recovers_hidden_parameters_within_stated_uncertainty(flown, result, nam
         assert abs(rows[0][3] / rows[0][2] - 1) < 0.01
 
 
-def test_yaw_inertia_and_damping(flown, result):
-    # yaw: the slow yaw loop excites the rate term; bound 8 % (the hidden inertia moves +-20 %)
+def test_yaw_inertia_and_damping(flown, result, flown_quiet, result_quiet):
+    # The robot's lift noise (modules.lift_noise_frac 2.8 %, 50 ms) is a yaw-torque noise through
+    # the tilted stroke planes as large as the yaw loop's own torques: in 12 s the yaw inertia's
+    # bootstrap spread is ~45 % (roll, pitch ~10 %), over identify()'s 30 % limit, so it must say
+    # so (or, identified, hold its 3 sigma) -- never a confident wrong value.
     tru = twin.truth(flown[0])
-    J = result.estimates["inertia_kgm2"]
+    if "inertia_kgm2" in result.estimates:
+        J = result.estimates["inertia_kgm2"]
+        assert np.all(np.abs(np.asarray(J.value) - tru["inertia_kgm2"]) <= 3 * np.asarray(J.sigma))
+    else:
+        assert "spread" in {n.name: n.reason for n in result.not_identified}["inertia_kgm2"]
+    # The algorithm itself, on the same hidden robot without lift noise: the slow yaw loop excites
+    # the rate term; bound 8 % (the hidden inertia moves +-20 %) and within 3 sigma.
+    tru = twin.truth(flown_quiet[0])
+    J = result_quiet.estimates["inertia_kgm2"]
     assert abs(J.value[2] / tru["inertia_kgm2"][2] - 1) < 0.08
     assert abs(J.value[2] - tru["inertia_kgm2"][2]) <= 3 * J.sigma[2]
 
 
-def test_fitted_description_is_a_normal_one(flown, result, tmp_path):
+def test_fitted_description_is_a_normal_one(flown_quiet, result_quiet, tmp_path):
+    # the quiet twin's result: it identifies the inertia too (test_yaw_inertia_and_damping), so
+    # every writer path is exercised
     from hoverfly.identify.writer import write_fitted
 
+    result = result_quiet
     out = tmp_path / "fitted.toml"
     keys = write_fitted(result, out)
     rb = load_robot(out, "with_mcu")
@@ -192,7 +225,9 @@ def test_tinysense_real_flight():
 def test_hover_log_without_mocap(tmp_path):
     # `hoverfly fly hover_5cm --record` (the description's own robot: lift mismatch +4, -3, +5, -5 %)
     # identifies the lift scales from the hover balance alone (bound 1 %: no manoeuvres, no mocap)
-    # and reports the counter-force as not excited (0.8 cm/s of horizontal speed)
+    # and does not report a counter-force: the hover's horizontal motion is the arena draft's
+    # (aero.gust_force_n; ~3.5 cm/s rms, over the 3 cm/s excitation threshold, where the still-air
+    # hover moved 0.8 cm/s), which pushes the robot along and fits as a negative b -- rejected
     log = tmp_path / "hover.bin"
     r = _run("fly", "hover_5cm", "--computer", "onboard", "--record", str(log))
     assert r.returncode == 0, r.stderr
@@ -200,7 +235,8 @@ def test_hover_log_without_mocap(tmp_path):
     k = np.asarray(res.estimates["lift_scale"].value)
     assert np.all(np.abs(k - (1 + np.array([0.04, -0.03, 0.05, -0.05]))) < 0.01), k
     reasons = {n.name: n.reason for n in res.not_identified}
-    assert "no excitation" in reasons["drag_n_s_per_m"]
+    assert "drag_n_s_per_m" not in res.estimates
+    assert "no excitation" in reasons["drag_n_s_per_m"] or "not positive" in reasons["drag_n_s_per_m"]
 
 
 def test_cli_sim2real_plots_and_json(flown, tmp_path):

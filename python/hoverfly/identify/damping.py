@@ -88,6 +88,12 @@ def translational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, n_boot: int =
     # without motion capture the velocity is the flow's, scaled by the flow calibration: its
     # tolerance (5 %, what the description sweeps) enters b directly
     vel_sys = 0.0 if fd.mocap is not None else 0.05
+    if not est[0] > 0.0:
+        # a counter-force cannot push: what moved the robot was something the model lacks (a
+        # draft pushing the robot along makes velocity and force agree in sign)
+        return NotIdentified("drag_n_s_per_m", "damping", f"the fitted counter-force is not positive "
+                             f"({est[0]:.3g} +- {sd[0]:.2g} N s/m at {speed * 100:.1f} cm/s rms): an unmodelled "
+                             "horizontal force (a draft) drives the horizontal motion, not the drag"), None
     sig = float(np.sqrt(sd[0] ** 2 + (SCALE_SYS * est[0]) ** 2 + (vel_sys * est[0]) ** 2))
     return Estimate("drag_n_s_per_m", float(est[0]), sig, "N s/m",
                     "body x/y accelerometer against the counter-force model", "damping",

@@ -18,6 +18,7 @@ from .stats import Estimate, NotIdentified, blocks, butterworth2_delay_s, delay,
 
 TAU_GRID_S = np.arange(0.0, 12.01e-3, 0.25e-3)
 LP_HZ = 20.0
+PREWHITEN = True
 
 
 def _collective(fd, geo: Geometry, tau: float) -> np.ndarray:
@@ -46,6 +47,20 @@ def actuator_delay(fd, geo: Geometry, n_boot: int = 100):
         sse = ((yy[:, None] - XX * c1[None, :]) ** 2).sum(axis=0)
         return np.array([parabola_min(TAU_GRID_S, sse), c1[int(np.argmin(sse))]])
 
+    if PREWHITEN:
+        # the residual is not white: the modules' lift fluctuates slowly (tens of ms) and the
+        # closed loop answers it, so the commanded lift correlates with the residual's past and
+        # least squares reads a longer lag. Cochrane-Orcutt: fit, estimate the residual's AR(1)
+        # coefficient, refit on the quasi-differenced series (white residual: consistent)
+        tau0, c10 = fit(rows)
+        k0 = int(np.argmin(np.abs(TAU_GRID_S - tau0)))
+        r = (y - y[rows].mean()) - c10 * (X[:, k0] - X[rows, k0].mean())
+        rr = rows[rows > 0]
+        rr = rr[np.isin(rr - 1, rows)]
+        phi = float(np.clip(np.dot(r[rr], r[rr - 1]) / np.dot(r[rr - 1], r[rr - 1]), 0.0, 0.999))
+        y = y - phi * np.concatenate([y[:1], y[:-1]])
+        X = X - phi * np.concatenate([X[:1], X[:-1]], axis=0)
+        rows = rr
     blks = blocks(rows, fs, 1.0)
     from .stats import block_bootstrap
 

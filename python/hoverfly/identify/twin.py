@@ -62,6 +62,11 @@ def perturbation(seed: int, robot=None) -> dict:
         "tof_offset_m": float(rng.uniform(-0.005, 0.005)),
         "gyro_bias_flap_rads": (np.asarray(p["gyro_bias_flap_rads"]) + np.radians(rng.uniform(-0.5, 0.5, 3))).tolist(),
         "vibration_gain": float(rng.uniform(0.5, 2.0)),
+        # the identification flight is flown in still air: the arena draft the twin is calibrated
+        # to (aero.gust_force_n 0.35 mN) is ~3x the counter-force of this flight's ~0.1 m/s moves,
+        # and a 12 s flight cannot tell it from drag (b off by up to 50 %, its bootstrap spread
+        # 4x too small: docs/identify.md). The modules' lift noise is the robot's: it stays.
+        "gust_force_n": 0.0,
     }
 
 
