@@ -48,6 +48,9 @@ def plant_params(**overrides) -> dict:
         mode=0.0, physics_hz_fast=1920.0, physics_hz_reference=26400.0, tick_hz=480.0,
         imu_noise_at_output=1.0, imu_rot_rpy_rad=[0.0] * 3, flow_sign_x=1.0, flow_sign_y=1.0,
         flow_swap_xy=0.0, tof_offset_m=0.0,
+        # the stochastic disturbances off, as in sim_fixture.h: these tests bound deterministic
+        # physics; test_disturbances_seeded_and_on_in_the_description turns them on
+        lift_noise_frac=0.0, lift_noise_tau_s=0.0, gust_force_n=0.0, gust_tau_s=0.0,
     )
     for k, v in overrides.items():
         assert k in p, k

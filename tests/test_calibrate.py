@@ -174,11 +174,14 @@ def test_torque_trim_and_lift_scale_from_recorded_state():
 def test_calibration_flight_on_the_twin_trims_the_take_off():
     """The lab's routine on the twin: a calibration hover, then the experiment with the updated
     store. The module mismatch tips the uncalibrated robot at lift-off (the position loop has not
-    engaged yet) and leaves ~1.5-2.5 cm of lateral offset; trimmed, it should be well under half."""
+    engaged yet) and leaves ~1.5-2.5 cm of lateral offset; trimmed, it should be well under half.
+    In still air (aero.gust_force_n 0; the robot's lift noise stays): the arena draft is not the
+    robot's and no calibration trims it -- with it the lateral RMS is the draft's (4.4 -> 3.0 cm
+    here, docs/experiments.md "What the hoverfly stack could change next")."""
     from hoverfly.analysis.metrics import hover_metrics
     from hoverfly.sim import Simulator
 
-    sim = Simulator("hsiao2026", seed=0, config="without_mcu")
+    sim = Simulator("hsiao2026", seed=0, config="without_mcu", plant_overrides={"gust_force_n": 0.0})
     cal = calibrate.calibrate_on_twin(sim, "paper", duration_s=8.0)
     cmds = [(0.5, {"request": "takeoff", "target_m": [0, 0, 0.05]})]
     before = hover_metrics(sim.run("onboard", cmds, 8.0, stack="paper"), [0, 0, 0.05], 0.5)

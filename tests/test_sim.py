@@ -178,6 +178,30 @@ def test_determinism_and_seeds():
     assert not np.array_equal(a["pos_m"], d["pos_m"])
 
 
+def test_disturbances_seeded_and_on_in_the_description():
+    """The lift noise and the gust (docs/model.md, "Stochastic disturbances") through the binding:
+    the same seed gives the same flight bit for bit, another seed another one; with the sensors'
+    noise alike (same seed) the disturbances alone change the flight. The paper robot's description
+    has them on, calibrated (sim/tests/test_plant.c checks their sigma and tau)."""
+    noisy = sim_robot.robot(lift_noise_frac=0.05, lift_noise_tau_s=0.04, gust_force_n=1e-4, gust_tau_s=0.3)
+    a = Simulator(noisy, seed=11).run("onboard", TAKEOFF, 3.0).arrays()
+    b = Simulator(noisy, seed=11).run("onboard", TAKEOFF, 3.0).arrays()
+    c = Simulator(noisy, seed=12).run("onboard", TAKEOFF, 3.0).arrays()
+    quiet = Simulator(sim_robot.robot(), seed=11).run("onboard", TAKEOFF, 3.0).arrays()
+    for k in a:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+    assert not np.array_equal(a["pos_m"], c["pos_m"])
+    assert not np.array_equal(a["pos_m"], quiet["pos_m"])
+    from hoverfly.robot import load_robot
+
+    rb = load_robot("hsiao2026", "without_mcu")
+    pp, src = rb.plant_params(), rb.sources()
+    assert pp["lift_noise_frac"] > 0 and pp["lift_noise_tau_s"] > 0
+    assert pp["gust_force_n"] > 0 and pp["gust_tau_s"] > 0
+    assert src["modules.lift_noise_frac"].startswith("calibrated: hover_5cm")
+    assert src["aero.gust_force_n"].startswith("calibrated: hover_5cm")
+
+
 def test_slow_path_equals_the_compiled_loop():
     """The slow path (C tick, Python step, C record) with the C flight software behind its Python
     binding gives the compiled loop's trace bit for bit: the same loop, only the caller differs."""

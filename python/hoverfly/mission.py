@@ -694,17 +694,24 @@ def _course_scene_file(course: CourseSpec) -> Tuple[str, Optional[str]]:
     return tmp, tmp
 
 
+# The missions' air: still (no arena draft), see fly_mission
+STILL_AIR: Mapping[str, Any] = {"gust_force_n": 0.0}
+
+
 def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int = 0,
                 duration_s: Optional[float] = None, stack: str = "hoverfly", robot: str = "hsiao2026",
                 config: str = "without_mcu", flight_params: Optional[Mapping[str, Any]] = None,
-                record: Optional[Sequence[str]] = None) -> MissionResult:
+                record: Optional[Sequence[str]] = None,
+                plant_overrides: Optional[Mapping[str, Any]] = None) -> MissionResult:
     """Fly one mission: the course, the planner above the C flight software, truth-judged.
 
     config: the robot's mass configuration; "without_mcu" (1.24 g), as the paper flew its
     operator flights (computation offboard). duration_s: default the planner's own time budget
     (a DURATION_S attribute: the autonomous search needs longer than an operator who sees the
     flower) or else the course's time_limit_s. seed: the simulator's (sensor noise, module
-    mismatch) seed."""
+    mismatch) seed. plant_overrides: on top of the description; default STILL_AIR (the courses
+    are this project's scenes, not the paper's arena, whose draft aero.gust_force_n was calibrated
+    on hover_5cm; the robot's own lift noise stays); {} flies them in that draft."""
     from . import firmware
     from .robot import load_robot
     from .sim import DEFAULT_RECORD, Simulator
@@ -715,7 +722,8 @@ def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int =
     rob = load_robot(robot, config)
     scene, tmp = _course_scene_file(course)
     try:
-        sim = Simulator(rob, scene=scene, seed=seed)
+        po = dict(STILL_AIR if plant_overrides is None else plant_overrides)
+        sim = Simulator(rob, scene=scene, seed=seed, plant_overrides=po or None)
     finally:
         if tmp:
             os.unlink(tmp)
