@@ -40,8 +40,16 @@ def flown_quiet(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def result_quiet(flown_quiet):
-    h, log, mo, _ = flown_quiet
-    return identify(log, mo, n_boot=40)
+    # identified against a description that says so (lift_noise_frac 0): identify() takes the
+    # description's lift noise as a systematic floor on the inertia (damping.rotational)
+    h, log, mo, d = flown_quiet
+    from hoverfly.robot import robots_dir
+
+    text = (robots_dir() / "hsiao2026.toml").read_text()
+    quiet = text.replace("\nlift_noise_frac = 0.028\n", "\nlift_noise_frac = 0.0\n", 1)
+    assert quiet != text
+    (d / "quiet.toml").write_text(quiet)
+    return identify(log, mo, robot=load_robot(d / "quiet.toml", "with_mcu"), n_boot=40)
 
 
 # The claim under test is the stated uncertainty: every recovered value of the groups the twin
@@ -75,10 +83,12 @@ def test_recovers_hidden_parameters_within_stated_uncertainty(flown, result, nam
 
 
 def test_yaw_inertia_and_damping(flown, result, flown_quiet, result_quiet):
-    # The robot's lift noise (modules.lift_noise_frac 2.8 %, 50 ms) is a yaw-torque noise through
-    # the tilted stroke planes as large as the yaw loop's own torques: in 12 s the yaw inertia's
-    # bootstrap spread is ~45 % (roll, pitch ~10 %), over identify()'s 30 % limit, so it must say
-    # so (or, identified, hold its 3 sigma) -- never a confident wrong value.
+    # The robot's lift noise (modules.lift_noise_frac 2.8 %, 50 ms) is an unmodelled torque the
+    # attitude loop answers: the fit reads J / (1 - r) with r = var(noise torque) / var(modelled
+    # torque) ~ 0.5 here (16 s flights, seeds 1-8, without the floor: inertia 4 of 12 values within
+    # 3 sigma, errors ~100 %). identify() takes r as a systematic floor and then reports the
+    # inertia as not identified; it must say so (or, identified, hold its 3 sigma) -- never a
+    # confident wrong value.
     tru = twin.truth(flown[0])
     if "inertia_kgm2" in result.estimates:
         J = result.estimates["inertia_kgm2"]

@@ -147,14 +147,28 @@ def rotational(fd, geo: Geometry, L: np.ndarray, k: np.ndarray, b: float, n_boot
         else:
             e2, s2 = block_bootstrap(fit_fixed, blks, n_boot)
             J[j], sJ[j] = e2[0], s2[0]
-    sJ = np.hypot(sJ, INERTIA_SYS * np.abs(J))
+    # the lift noise (geo.lift_noise_frac): an unmodelled torque d the attitude loop answers, so
+    # the modelled torque carries -d within the loop's bandwidth and the fit reads J / (1 - r),
+    # r = var(d) / var(tau_model) (d's power below the fit's low-pass, a Gauss-Markov spectrum).
+    # Its size enters sigma as a systematic floor r J (not corrected: r is only as good as the
+    # description's calibrated noise level)
+    r_noise = np.zeros(3)
+    if geo.lift_noise_frac > 0.0 and geo.lift_noise_tau_s > 0.0:
+        f_c = 1.0 / (2.0 * np.pi * geo.lift_noise_tau_s)
+        below = 2.0 / np.pi * np.arctan(ROT_LP_HZ / f_c)
+        var_d = below * ((geo.lift_noise_frac * geo.hover_lift_n * geo.arm) ** 2).sum(axis=0)
+        var_m = np.var(tau_model[rows], axis=0)
+        r_noise = np.where(var_m > 0, var_d / var_m, np.inf)
+    sJ = np.hypot(sJ, np.hypot(INERTIA_SYS, r_noise) * np.abs(J))
     res = []
     okJ = np.isfinite(J) & (J > 0) & (sJ < 0.3 * np.abs(J))
     if okJ.all():
         res.append(Estimate("inertia_kgm2", J, sJ, "kg m^2", "angular acceleration against the modelled lift "
                             "and counter-force torque", "inertia", "roll, pitch, yaw (principal, body axes)"))
     else:
-        res.append(NotIdentified("inertia_kgm2", "inertia", f"bootstrap spread over 30 %: {J} +- {sJ}"))
+        res.append(NotIdentified("inertia_kgm2", "inertia", f"bootstrap spread and floors over 30 %: {J} +- {sJ}"
+                                 + (f" (the lift noise's unmodelled torque, r = {np.round(r_noise, 2)})"
+                                    if np.any(r_noise > 0) else "")))
     ok = np.isfinite(Dx)
     D = D_cf + np.where(ok, Dx, 0.0)
     sD = np.hypot(np.where(ok, sDx, np.nan), SCALE_SYS * np.abs(D))

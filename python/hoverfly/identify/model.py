@@ -36,6 +36,10 @@ class Geometry:
         self.drag_n_s_per_m = float(p["drag_n_s_per_m"])
         self.rot_damping_nms = np.asarray(p["rot_damping_nms"], float)
         self.dea_tau_s = float(p["dea_tau_s"])
+        # the modules' lift noise the description states (0 where it has none): an unmodelled
+        # torque the closed loop answers (damping.rotational's systematic floor)
+        self.lift_noise_frac = float(p.get("lift_noise_frac", 0.0))
+        self.lift_noise_tau_s = float(p.get("lift_noise_tau_s", 0.0))
         # torque per unit lift along each axis
         self.arm = np.cross(self.r, self.a)
         # hover lift per module along its axis (the plant's hover_lift_n: the weight shared)
