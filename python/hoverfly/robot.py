@@ -86,6 +86,7 @@ PLANT_PARAM_FIELDS: Tuple[Tuple[str, int], ...] = (
     ("mode", 1), ("physics_hz_fast", 1), ("physics_hz_reference", 1), ("tick_hz", 1),
     ("imu_noise_at_output", 1), ("imu_rot_rpy_rad", 3), ("flow_sign_x", 1), ("flow_sign_y", 1),
     ("flow_swap_xy", 1), ("tof_offset_m", 1),
+    ("lift_noise_frac", 1), ("lift_noise_tau_s", 1), ("gust_force_n", 1), ("gust_tau_s", 1),
 )
 
 N_MODULES = 4
@@ -248,6 +249,10 @@ SCHEMA: Dict[str, Any] = {
             "lift_table_n": Num("N", (N_TABLE,), lo=0.0),
             "lift_mismatch_frac": Num("1", (N_MODULES,), lo=-0.3, hi=0.3),
             "dea_tau_s": Num("s", lo=0.0, hi=0.1),
+            "lift_noise_frac": Num("1", lo=0.0, hi=0.3,
+                                   doc="TRUE stationary SD of each module's fractional lift fluctuation "
+                                       "(first-order Gauss-Markov, independent per module)"),
+            "lift_noise_tau_s": Num("s", lo=0.0, hi=10.0, doc="its correlation time"),
             "ripple_lift_frac": Num("1", lo=0.0, hi=2.0),
             "ripple_drag_frac": Num("1", lo=0.0, hi=3.0),
             "wing_length_m": Num("m", **_POS),
@@ -264,6 +269,9 @@ SCHEMA: Dict[str, Any] = {
             "counter_force_ref_flap_hz": Num("Hz", **_POS),
             "counter_force_ref_wing_length_m": Num("m", **_POS),
             "ge_max_gain": Num("1", lo=1.0),
+            "gust_force_n": Num("N", lo=0.0, doc="TRUE stationary SD of a horizontal force disturbance on "
+                                                 "the CoM per world axis while flying (Gauss-Markov)"),
+            "gust_tau_s": Num("s", lo=0.0, hi=10.0, doc="its correlation time"),
         }
     ),
     "tether": Table(_TETHER),
@@ -370,6 +378,11 @@ SCHEMA: Dict[str, Any] = {
     "controller": Table(
         {
             "yaw_torque_margin_frac": Num("1", lo=0.0, hi=1.0, lo_open=True),
+            # the hoverfly stack's lateral position gains on this robot (the paper stack keeps
+            # the C defaults; docs/experiments.md, "Improvement")
+            "hoverfly_kp_xy": Num("1/s^2", required=False, **_POS, doc="hoverfly stack: position.kp_xy"),
+            "hoverfly_kd_xy": Num("1/s", required=False, **_POS, doc="hoverfly stack: position.kd_xy"),
+            "hoverfly_ki_xy": Num("1/s^3", required=False, lo=0.0, doc="hoverfly stack: position.ki_xy"),
         }
     ),
     # the hoverfly stack's estimator settings this robot needs (docs/experiments.md)
@@ -852,6 +865,10 @@ class Robot:
             "flow_sign_y": flow["sign_y"],
             "flow_swap_xy": flow["swap_xy"],
             "tof_offset_m": tof["range_offset_m"],
+            "lift_noise_frac": m["lift_noise_frac"],
+            "lift_noise_tau_s": m["lift_noise_tau_s"],
+            "gust_force_n": self.data["aero"]["gust_force_n"],
+            "gust_tau_s": self.data["aero"]["gust_tau_s"],
         }
         result: Dict[str, Union[float, List[float]]] = {}
         for name, count in PLANT_PARAM_FIELDS:
@@ -1258,6 +1275,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     }
     if "estimator" in data:
         hover_only["lateral.accel_noise_ms2"] = data["estimator"]["lateral_accel_noise_ms2"]
+    for k in ("kp_xy", "kd_xy", "ki_xy"):
+        if f"hoverfly_{k}" in data["controller"]:
+            hover_only[f"position.{k}"] = data["controller"][f"hoverfly_{k}"]
     derived["firmware_common"] = common
     derived["firmware_hoverfly"] = hover_only
 
@@ -1312,6 +1332,10 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         direct[k] = f"sim.{k}"
     direct["imu_rot_rpy_rad"] = "sensors.imu.rot_rpy_rad"
     direct["tof_offset_m"] = "sensors.tof.range_offset_m"
+    direct["lift_noise_frac"] = "modules.lift_noise_frac"
+    direct["lift_noise_tau_s"] = "modules.lift_noise_tau_s"
+    direct["gust_force_n"] = "aero.gust_force_n"
+    direct["gust_tau_s"] = "aero.gust_tau_s"
     for k in ("sign_x", "sign_y", "swap_xy"):
         direct[f"flow_{k}"] = f"sensors.flow.{k}"
     if "inertia_kgm2" in ident:
@@ -1353,6 +1377,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         "flow.latency_s": S["sensors.flow.latency_s"],
         "flow.max_rate_rads": S["sensors.flow.max_rate_rads"],
         "lateral.accel_noise_ms2": S.get("estimator.lateral_accel_noise_ms2", ""),
+        "position.kp_xy": S.get("controller.hoverfly_kp_xy", ""),
+        "position.kd_xy": S.get("controller.hoverfly_kd_xy", ""),
+        "position.ki_xy": S.get("controller.hoverfly_ki_xy", ""),
         "cal.gyro_bias_rads": "derived: sensors.imu gyro_bias + drive_frac(hover) x gyro_bias_flap + "
                               "calibration.gyro_bias_residual_rads (a bias estimated from a prior flight)",
         "cal.trim_roll_rad": S["calibration.trim_roll_rad"],
