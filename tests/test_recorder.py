@@ -126,17 +126,17 @@ def test_corrupted_block_stops_there(flight, tmp_path):
 
 
 def test_an_older_format_version_stops_there(flight):
-    """Version 2 (recorder.h HF_REC_VERSION): snapshots are raw hf_flight_t and its field order
-    changed, so a block of version 1 must not be decoded as this version: decoding stops at it, with
-    the version in the one line, having kept exactly the blocks before it."""
+    """Version 3 (recorder.h HF_REC_VERSION): byte-aligned tick coding instead of version 2's adaptive
+    Rice codes, so a block of version 2 must not be decoded as this version: decoding stops at it,
+    with the version in the one line, having kept exactly the blocks before it."""
     _s, path = flight
     raw = bytearray(path.read_bytes())
     d = replay.decode(bytes(raw))
-    assert replay.VERSION == 2 and all(raw[b.offset + 3] == 2 for b in d.blocks)
+    assert replay.VERSION == 3 and all(raw[b.offset + 3] == 3 for b in d.blocks)
     blk = d.data_blocks[3]
-    raw[blk.offset + 3] = 1  # the header's version byte (word 0, bits 24..31)
+    raw[blk.offset + 3] = 2  # the header's version byte (word 0, bits 24..31)
     db = replay.decode(bytes(raw))
-    assert db.stop.startswith(f"stopped at byte {blk.offset}") and "version 1" in db.stop
+    assert db.stop.startswith(f"stopped at byte {blk.offset}") and "version 2" in db.stop
     assert db.n == sum(b.n_ticks for b in d.data_blocks[:3])
 
 

@@ -26,15 +26,18 @@ from typing import Optional
 import numpy as np
 
 MAGIC = b"HR"
-VERSION = 2  # recorder.h HF_REC_VERSION (2: the hf_flight_t layout of snapshots changed)
+VERSION = 3  # recorder.h HF_REC_VERSION (3: byte-aligned tick coding; 2: adaptive Rice)
 T_PARAMS, T_DATA, T_SNAPSHOT, T_END = 1, 2, 3, 4
 TYPE_NAMES = {T_PARAMS: "PARAMS", T_DATA: "DATA", T_SNAPSHOT: "SNAPSHOT", T_END: "END"}
-STATE_BYTES = 56
-RICE_ESC, RICE_PART, RICE_ACLAMP = 24, 16, 0x100000
-N_STREAMS = 15
-S_DT, S_IMU, S_IMU_OFF, S_TOF_OFF, S_TOF_D, S_TOF_REL, S_FLOW_OFF, S_FLOW_DX, S_FLOW_DY, S_FLOW_SQ = \
-    0, 1, 7, 8, 9, 10, 11, 12, 13, 14
-F_IMU, F_IMU_OFF, F_IMU_RAW, F_TOF, F_FLOW, F_FRESH, F_CMD, F_EVENT = 1, 2, 4, 8, 16, 32, 64, 128
+STATE_BYTES = 44
+ESC8 = 0x80  # recorder.c: a residual byte that announces the value in the next bytes
+# recorder.c: the flags byte (bits 5-7: the tick time's residual + DT_BIAS, DT_ESC: it follows), the
+# second flags byte (F_EXT) shifted by 8, the first byte of a ToF sample and of a flow frame
+F_IMU, F_TOF, F_FLOW, F_FRESH, F_EXT = 1, 2, 4, 8, 16
+F_IMU_OFF, F_IMU_RAW, F_CMD, F_EVENT = 1 << 8, 1 << 9, 1 << 10, 1 << 11
+DT_SHIFT, DT_BIAS, DT_ESC = 5, 3, 7
+TOF_COUNT, TOF_OFF, TOF_REL = 1, 2, 4
+FLOW_OFF, FLOW_SQUAL = 1, 2
 DIGEST_SEED, DIGEST_MUL = 2166136261, 16777619
 EVENTS = {1: "start", 2: "overrun", 3: "sensor_error", 4: "link", 5: "user"}
 # recorder.c cmd_field_off/cmd_field_size: (field, element, bits)
@@ -67,65 +70,29 @@ def _f32_of(u) -> np.ndarray:
     return np.asarray(u, dtype="<u4").view("<f4")
 
 
-def _rice_k(a: int, n: int) -> int:
-    if a <= n:
-        return 0
-    k = max(0, a.bit_length() - n.bit_length())
-    if (n << k) < a:
-        k += 1
-    return min(k, 24)
-
-
-class _Bits:
-    """LSB-first bit reader over a block's bit stream (mirror of bw_put)."""
+class _Bytes:
+    """Reader over a block's tick bytes (mirror of recorder.c's byte writer)."""
 
     def __init__(self, data: bytes):
-        self.d = data + b"\0" * 9
-        self.n = 8 * len(data)
+        self.d = data
         self.pos = 0
 
-    def read(self, n: int) -> int:
-        if n == 0:
-            return 0
-        b = self.pos >> 3
-        w = int.from_bytes(self.d[b:b + 9], "little") >> (self.pos & 7)
+    def take(self, n: int) -> bytes:
+        if self.pos + n > len(self.d):
+            raise DumpError("tick bytes end inside a tick")
+        b = self.d[self.pos:self.pos + n]
         self.pos += n
-        if self.pos > self.n:
-            raise DumpError("bit stream ends inside a tick")
-        return w & ((1 << n) - 1)
+        return b
 
-    def unary(self) -> int:
-        b = self.pos >> 3
-        w = (int.from_bytes(self.d[b:b + 5], "little") >> (self.pos & 7)) & ((1 << (RICE_ESC + 1)) - 1)
-        if w == 0:
-            raise DumpError("invalid Rice code (no terminating bit)")
-        z = (w & -w).bit_length() - 1
-        self.pos += z + 1
-        if self.pos > self.n:
-            raise DumpError("bit stream ends inside a tick")
-        return z
+    def u(self, n: int) -> int:
+        return int.from_bytes(self.take(n), "little")
 
-
-class _Rice:
-    def __init__(self, k_init):
-        self.k = list(k_init)
-        self.sum = [0] * N_STREAMS
-        self.cnt = [0] * N_STREAMS
-
-    def get(self, bits: _Bits, s: int) -> int:
-        k = self.k[s]
-        q = bits.unary()
-        if q == RICE_ESC:
-            u = bits.read(32)
-        else:
-            u = (q << k) | bits.read(k)
-        self.sum[s] += min(u, RICE_ACLAMP)
-        self.cnt[s] += 1
-        if self.cnt[s] >= RICE_PART:
-            self.k[s] = _rice_k(self.sum[s], RICE_PART)
-            self.sum[s] = 0
-            self.cnt[s] = 0
-        return _i32((u >> 1) ^ (-(u & 1) & 0xFFFFFFFF))
+    def s8e(self) -> int:
+        """put_s8e: a signed byte in [-127, 127], or ESC8 and a 32-bit value."""
+        v = self.u(1)
+        if v == ESC8:
+            return _i32(self.u(4))
+        return v - 256 if v & 0x80 else v
 
 
 @dataclasses.dataclass
@@ -247,11 +214,9 @@ class _Decoder:
         last = [int(np.int16(np.uint16((int(w[5 + c // 2]) >> (16 * (c % 2))) & 0xFFFF))) for c in range(6)]
         tof_prev, rel_prev, squal_prev = int(w[8]) & 0xFFFF, (int(w[8]) >> 16) & 0xFF, (int(w[8]) >> 24) & 0xFF
         fresh_prev, pred_mask, season = int(w[9]) & 0xFF, (int(w[9]) >> 8) & 0xFF, (int(w[9]) >> 16) & 0xFFFF
-        k = [(int(w[10 + s // 4]) >> (8 * (s % 4))) & 0xFF for s in range(N_STREAMS + 1)]
-        has_digest = bool(k[N_STREAMS] & 1)
+        has_digest = bool(int(w[10]) & 1)
         b.digest = int.from_bytes(p[-4:], "little") if has_digest else None
-        rice = _Rice(k[:N_STREAMS])
-        bits = _Bits(p[STATE_BYTES:-4])
+        by = _Bytes(p[STATE_BYTES:-4])
         hist = [[0] * max(season, 1) for _ in range(6)]
         hpos, count = 0, 0
         cmd = {name: [0] * 4 for name, _e, _b in COMMAND_FIELDS}  # body as raw field bits
@@ -259,20 +224,20 @@ class _Decoder:
         tick_us = self.cfg["tick_us"]
         for i in range(b.n_ticks):
             tick = b.first_tick + i
-            if bits.read(1):
-                flags = F_IMU | (F_FRESH if fresh_prev else 0)
-            else:
-                flags = bits.read(8)
+            f0 = by.u(1)
+            flags = (f0 & 0x1F) | ((by.u(1) & 0x0F) << 8 if f0 & F_EXT else 0)
+            dt_code = f0 >> DT_SHIFT
+            dt = by.s8e() if dt_code == DT_ESC else dt_code - DT_BIAS
             fresh = 1 if flags & F_FRESH else 0
             fresh_prev = fresh
-            t = (t_prev + rice.get(bits, S_DT) + tick_us) & 0xFFFFFFFF
+            t = (t_prev + dt + tick_us) & 0xFFFFFFFF
             t_prev = t
             R["t_us"].append(t)
             R["fresh"].append(fresh)
             if flags & F_IMU:
                 if flags & F_IMU_OFF:
-                    imu_off = _i32(imu_off + rice.get(bits, S_IMU_OFF))
-                rawmask = bits.read(6) if flags & F_IMU_RAW else 0
+                    imu_off = _i32(imu_off + by.s8e())
+                rawmask = by.u(1) if flags & F_IMU_RAW else 0
                 warm = season > 0 and count >= season
                 use = pred_mask if warm else 0
                 xs, raws = [0] * 6, [0] * 6
@@ -280,10 +245,14 @@ class _Decoder:
                     old = hist[c][hpos] if season > 0 else last[c]
                     pred = old if use & (1 << c) else last[c]
                     if rawmask & (1 << c):
-                        raws[c] = bits.read(32)
+                        raws[c] = by.u(4)
                         x = pred
                     else:
-                        x = pred + rice.get(bits, S_IMU + c)
+                        v = by.u(1)
+                        if v == ESC8:
+                            x = by.u(2)  # the count itself
+                        else:
+                            x = pred + (v - 256 if v & 0x80 else v)
                     x = ((x + 32768) & 0xFFFF) - 32768  # (int16_t)x
                     xs[c] = x
                     last[c] = x
@@ -302,44 +271,58 @@ class _Decoder:
                 R["imu_raw"].append(0)
                 R["imu_bits"].append([0] * 6)
             if flags & F_TOF:
-                tof_off = _i32(tof_off + rice.get(bits, S_TOF_OFF))
+                tag = by.u(1)
+                if tag & ~(TOF_COUNT | TOF_OFF | TOF_REL):
+                    raise DumpError(f"invalid ToF tag {tag:#x}")
+                if tag & TOF_OFF:
+                    tof_off = _i32(tof_off + by.s8e())
                 R["tof_t_us"].append((t + tof_off) & 0xFFFFFFFF)
-                if bits.read(1):
-                    tof_prev = (tof_prev + rice.get(bits, S_TOF_D)) & 0xFFFF
+                if tag & TOF_COUNT:
+                    tof_prev = by.u(2)
                     R["tof_count"].append(tof_prev)
                     R["tof_raw"].append(0)
                     R["tof_bits"].append(0)
                 else:
                     R["tof_count"].append(0)
                     R["tof_raw"].append(1)
-                    R["tof_bits"].append(bits.read(32))
-                rel_prev = (rel_prev + rice.get(bits, S_TOF_REL)) & 0xFF
+                    R["tof_bits"].append(by.u(4))
+                if tag & TOF_REL:
+                    rel_prev = by.u(1)
                 R["tof_new"].append(1)
                 R["tof_reliability"].append(rel_prev)
             else:
                 for key in ("tof_t_us", "tof_count", "tof_raw", "tof_bits", "tof_new", "tof_reliability"):
                     R[key].append(0)
             if flags & F_FLOW:
-                flow_off = _i32(flow_off + rice.get(bits, S_FLOW_OFF))
+                tag = by.u(1)
+                if tag & ~(FLOW_OFF | FLOW_SQUAL):
+                    raise DumpError(f"invalid flow tag {tag:#x}")
+                if tag & FLOW_OFF:
+                    flow_off = _i32(flow_off + by.s8e())
                 R["flow_t_us"].append((t + flow_off) & 0xFFFFFFFF)
-                R["flow_dx"].append(rice.get(bits, S_FLOW_DX))
-                R["flow_dy"].append(rice.get(bits, S_FLOW_DY))
-                squal_prev = (squal_prev + rice.get(bits, S_FLOW_SQ)) & 0xFF
+                R["flow_dx"].append(by.s8e())
+                R["flow_dy"].append(by.s8e())
+                if tag & FLOW_SQUAL:
+                    squal_prev = by.u(1)
                 R["flow_squal"].append(squal_prev)
                 R["flow_new"].append(1)
             else:
                 for key in ("flow_t_us", "flow_dx", "flow_dy", "flow_squal", "flow_new"):
                     R[key].append(0)
             if flags & F_CMD:
-                mask = bits.read(19)
+                mask = by.u(3)
+                if mask >> len(COMMAND_FIELDS):
+                    raise DumpError(f"invalid command field mask {mask:#x}")
                 for j, (name, el, nb) in enumerate(COMMAND_FIELDS):
                     if mask & (1 << j):
-                        cmd[name][el or 0] = bits.read(nb)
+                        cmd[name][el or 0] = by.u(nb // 8)
             R["cmd"].append({name: list(v) for name, v in cmd.items()})
             if flags & F_EVENT:
-                for _ in range(bits.read(2) + 1):
-                    code, value = bits.read(8), bits.read(32)
+                for _ in range(by.u(1) + 1):
+                    code, value = by.u(1), by.u(4)
                     self.events.append((tick, EVENTS.get(code, f"code{code}"), value))
+        if len(by.d) - by.pos > 3 or any(by.d[by.pos:]):
+            raise DumpError(f"{len(by.d) - by.pos} bytes after the block's last tick are not its zero padding")
 
     def columns(self) -> tuple:
         from . import m4

@@ -41,13 +41,12 @@
 
 #include "hoverfly/flight.h"
 
-#define HF_REC_VERSION 2u /* 2: hf_flight_t's field order and the commander's goto fields (snapshots are raw hf_flight_t) */
+#define HF_REC_VERSION 3u /* 3: byte-aligned tick coding (2: adaptive Rice; hf_flight_t's field order of round 4) */
 #define HF_REC_PARAMS 1u
 #define HF_REC_DATA 2u
 #define HF_REC_SNAPSHOT 3u
 #define HF_REC_END 4u
 
-#define HF_REC_STREAMS 15   /* adaptive Rice contexts (recorder.c: S_*) */
 #define HF_REC_IMU_CH 6     /* gyro x y z, acc x y z */
 #define HF_REC_SEASON_MAX 32
 #define HF_REC_MAX_EVENTS 4
@@ -88,10 +87,8 @@ typedef struct {
     uint32_t need_data, need_snap;
     bool ok, open;
     /* the open data block */
-    uint32_t blk, wp;           /* offsets in the ring: block start, next word */
+    uint32_t blk, wp;           /* offsets in the ring: block start, next byte */
     uint32_t crc, crc_wp;       /* CRC of the block's words before crc_wp (it runs behind wp) */
-    uint32_t acc;               /* bit writer: nbits (< 32) pending bits, LSB first */
-    uint32_t nbits;
     uint32_t n_ticks;
     uint32_t digest_h;
     /* coder state (carried across blocks through each block's state header) */
@@ -103,15 +100,8 @@ typedef struct {
     uint16_t tof_prev;
     uint8_t rel_prev, squal_prev, fresh_prev;
     uint8_t pred_mask;          /* bit c: IMU channel c uses the seasonal predictor this block */
-    /* Rice parameter per context, from its previous partition; the byte after the last context
-     * is the digest flag, so the four words are the block state header's last four */
-    union {
-        uint8_t k[HF_REC_STREAMS + 1];
-        uint32_t w[(HF_REC_STREAMS + 4) / 4];
-    } rk;
     /* coder state that restarts with each block (zeroed at once when a block opens) */
     struct {
-        uint32_t rpart[HF_REC_STREAMS];  /* Rice partition per context: code sum | count << 27 */
         uint32_t cost_prev[HF_REC_IMU_CH], cost_season[HF_REC_IMU_CH];
         uint32_t hpos, imu_count;
         hf_command_t cmd_prev;

@@ -9,49 +9,43 @@
 #include <string.h>
 
 #define REC_HDR 12u          /* magic, type, version, seq, n_ticks, payload_len */
-#define REC_STATE 56u        /* a data block's state header (the decoder's starting point) */
+#define REC_STATE 44u        /* a data block's state header (the decoder's starting point) */
 #define REC_TICK_MAX 256u    /* bytes one tick can add at most (every escape, a full command) */
 #define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
                                 then a seal waits only for a tick without a flow frame's step,
                                 up to twice as long (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
-#define RICE_ESC 24u         /* unary length that announces a raw 32-bit value */
-#define RICE_PART 16u        /* codes per partition: each context's k comes from its previous 16 */
-#define RICE_ACLAMP 0x100000u
-#define RPART_ONE (1u << 27)   /* one code in a packed partition count (RICE_PART * RICE_ACLAMP < it) */
-_Static_assert(RICE_PART * RICE_ACLAMP < RPART_ONE && RICE_PART * RPART_ONE == 0x80000000u,
-               "Rice partition packing");
-_Static_assert(HF_REC_STREAMS + 1 == 16, "the Rice parameters and the digest flag: the state header's last 4 words");
+#define ESC8 0x80u           /* a residual byte that announces the value in the next bytes */
 #define HF_REC_COST_WINDOW 64u /* IMU samples per block the predictor choice looks at */
 #define DIGEST_SEED 2166136261u
 #define DIGEST_MUL 16777619u
 
-/* Rice contexts */
-enum {
-    S_DT = 0,        /* tick time - previous tick time - tick_us */
-    S_IMU = 1,       /* 1..6: gyro x y z, acc x y z residuals */
-    S_IMU_OFF = 7,   /* change of imu_t_us - t_us */
-    S_TOF_OFF = 8,   /* change of tof_t_us - t_us */
-    S_TOF_D = 9,     /* ToF count - previous count */
-    S_TOF_REL = 10,  /* reliability - previous */
-    S_FLOW_OFF = 11, /* change of flow_t_us - t_us */
-    S_FLOW_DX = 12,  /* counts as they are */
-    S_FLOW_DY = 13,
-    S_FLOW_SQ = 14,  /* squal - previous */
-};
-
-/* Flags of an unusual tick (a usual one is a single 1 bit: IMU sample at the usual offset, on the
- * count grid, nothing else new, fresh as before, command unchanged, no event). */
+/* The flags byte that starts every tick: bits 0-4 below, bits 5-7 the tick time's residual
+ * (t_us - previous t_us - tick_us) + DT_BIAS when it is in [-3, 3], else DT_ESC and the residual
+ * follows (put_s8e). F_EXT: a second byte follows with the rare flags (bits 8-11 here, bits 0-3
+ * there). A usual tick: one byte (F_IMU, F_FRESH as the command says, the jitter) and six. */
 enum {
     F_IMU = 1u << 0,
-    F_IMU_OFF = 1u << 1,
-    F_IMU_RAW = 1u << 2,
-    F_TOF = 1u << 3,
-    F_FLOW = 1u << 4,
-    F_FRESH = 1u << 5,
-    F_CMD = 1u << 6,
-    F_EVENT = 1u << 7,
+    F_TOF = 1u << 1,
+    F_FLOW = 1u << 2,
+    F_FRESH = 1u << 3,
+    F_EXT = 1u << 4,
+    F_IMU_OFF = 1u << 8,
+    F_IMU_RAW = 1u << 9,
+    F_CMD = 1u << 10,
+    F_EVENT = 1u << 11,
+};
+#define DT_SHIFT 5u
+#define DT_BIAS 3
+#define DT_ESC 7u
+/* The first byte of a ToF sample / flow frame: what follows it */
+enum {
+    TOF_COUNT = 1u << 0,   /* the distance as a u16 count (else the float's 4 bytes) */
+    TOF_OFF = 1u << 1,     /* the change of tof_t_us - t_us follows (put_s8e) */
+    TOF_REL = 1u << 2,     /* the reliability byte follows (else as before) */
+    FLOW_OFF = 1u << 0,    /* the change of flow_t_us - t_us follows */
+    FLOW_SQUAL = 1u << 1,  /* the squal byte follows (else as before); dx, dy: put_s8e each */
 };
 
 /* CRC-32/IEEE (reflected 0xEDB88320), byte table: the same CRC as hf_crc32 and zlib.crc32. The
@@ -179,108 +173,42 @@ static void block_seal(hf_recorder_t *r, uint32_t blk, uint32_t end, uint32_t ty
     RW(r, end) = crc ^ 0xFFFFFFFFu;
 }
 
-/* --- bit writer and Rice coder ------------------------------------------------------------- */
+/* --- byte writer ---------------------------------------------------------------------------- */
 
 #define HF_REC_INLINE static inline __attribute__((always_inline))
 
-/* The bit writer's hot state, kept in locals (registers) for the length of one tick. A full word
- * is only stored: the block's CRC runs behind the writer (crc_catch_up), so a word costs two
- * instructions and the bit writer is small enough to inline wherever bits are written. */
-typedef struct {
-    uint32_t *restrict ring;
-    uint32_t wp, acc, nbits;
-} bw_t;
-
-HF_REC_INLINE void bw_load(bw_t *b, const hf_recorder_t *r) {
-    b->ring = r->ring;
-    b->wp = r->wp;
-    b->acc = r->acc;
-    b->nbits = r->nbits;
-}
-HF_REC_INLINE void bw_store(const bw_t *b, hf_recorder_t *r) {
-    r->wp = b->wp;
-    r->acc = b->acc;
-    r->nbits = b->nbits;
+/* The block's bytes are written through a byte pointer into the ring (a word-aligned block start);
+ * the CRC runs behind the writer over the completed words (crc_catch_up), closing the block pads
+ * its last word with zero bytes. */
+HF_REC_INLINE void put_u16(uint8_t *p, uint32_t v) {
+    p[0] = (uint8_t)v;
+    p[1] = (uint8_t)(v >> 8);
 }
 
-HF_REC_INLINE void bw_word(bw_t *b, uint32_t w) {
-    b->ring[b->wp >> 2] = w;
-    b->wp += 4u;
+/* v in [-127, 127]: one byte; else ESC8 and v in 4 bytes (the time offsets and the tick time). */
+HF_REC_INLINE uint8_t *put_s8e(uint8_t *p, int32_t v, uint32_t *escapes) {
+    if ((uint32_t)(v + 127) <= 254u) {
+        *p = (uint8_t)v;
+        return p + 1;
+    }
+    *p = ESC8;
+    put32(p + 1, (uint32_t)v);
+    ++*escapes;
+    return p + 5;
 }
 
-/* CRC the open block's words [crc_wp, r->wp), at most max_words of them: each tick does its own
- * words and REC_CRC_WORDS more, closing the block does the rest, so the 14 words of a block's
- * state header are spread over the next 7 ticks instead of making a spike on the opening tick. */
+/* CRC the open block's whole words [crc_wp, wp & ~3), at most max_words of them: each tick does
+ * its own words and REC_CRC_WORDS more, closing the block does the rest, so the words of a block's
+ * state header are spread over the next ticks instead of making a spike on the opening tick. */
 static void crc_catch_up(hf_recorder_t *r, uint32_t max_words) {
     uint32_t p = r->crc_wp;
-    uint32_t n = (r->wp - p) >> 2;
+    uint32_t n = ((r->wp & ~3u) - p) >> 2;
     if (n > max_words) n = max_words;
     const uint32_t *w = r->ring + (p >> 2);
     uint32_t crc = r->crc;
     for (uint32_t i = 0; i < n; ++i) crc = crc_word(r->crc_table, crc, w[i]);
     r->crc = crc;
     r->crc_wp = p + 4u * n;
-}
-
-/* Append the n (1..32) low bits of v (v < 2^n), least significant first. */
-HF_REC_INLINE void bw_put(bw_t *b, uint32_t v, uint32_t n) {
-    uint32_t nb = b->nbits;
-    b->acc |= v << nb; /* nb < 32 */
-    nb += n;
-    if (nb >= 32u) {
-        bw_word(b, b->acc);
-        nb -= 32u;
-        b->acc = nb ? v >> (n - nb) : 0u; /* the bits of v that did not fit */
-    }
-    b->nbits = nb;
-}
-
-/* Smallest k with N * 2^k >= A, at most 24 (the Rice parameter for codes of mean A / N). */
-HF_REC_INLINE uint32_t rice_k(uint32_t A, uint32_t N) {
-    if (A <= N) return 0u;
-    int k = __builtin_clz(N) - __builtin_clz(A);
-    if (k < 0) k = 0;
-    if ((N << k) < A) k++;
-    return k > 24 ? 24u : (uint32_t)k;
-}
-
-/* zigzag(v) = 2v (v >= 0), -2v - 1 (v < 0); q = u >> k in unary (q zeros, a one), then the k low
- * bits; q >= RICE_ESC: RICE_ESC zeros, a one, and u in 32 bits. Context s uses the parameter k
- * set from its previous RICE_PART codes (the first partition of a block: the block header's). */
-HF_REC_INLINE void rice_put(hf_recorder_t *r, bw_t *b, uint32_t s, int32_t v) {
-    uint32_t u = ((uint32_t)v << 1) ^ (v < 0 ? 0xFFFFFFFFu : 0u);
-    uint32_t k = r->rk.k[s];
-    uint32_t q = u >> k;
-    if (q < RICE_ESC) {
-        uint32_t rem = u & ((1u << k) - 1u);
-        if (q + 1u + k <= 32u) {
-            bw_put(b, (1u << q) | (rem << (q + 1u)), q + 1u + k);
-        } else {
-            bw_put(b, 1u << q, q + 1u);
-            bw_put(b, rem, k);
-        }
-    } else {
-        bw_put(b, 1u << RICE_ESC, RICE_ESC + 1u);
-        bw_put(b, u, 32u);
-        r->escapes++;
-    }
-    /* the partition: sum (< 2^25) in the low bits, count in bits 27..31; bit 31 set = 16 codes */
-    uint32_t part = r->bs.rpart[s] + (u < RICE_ACLAMP ? u : RICE_ACLAMP) + RPART_ONE;
-    if (part >= RICE_PART * RPART_ONE) {
-        r->rk.k[s] = (uint8_t)rice_k(part & (RPART_ONE - 1u), RICE_PART);
-        part = 0u;
-    }
-    r->bs.rpart[s] = part;
-}
-
-/* Rice-code v[0..n-1] in the contexts s, s + 1, ...: the one copy of the coder, with the bit
- * writer's state in registers for the run (the contexts of a tick's IMU residuals, after the tick
- * time's, and of a flow frame's fields are consecutive: a usual tick is one call of 7 codes). */
-static __attribute__((noinline)) void rice_run(hf_recorder_t *r, bw_t *bp, uint32_t s, const int32_t *v,
-                                               uint32_t n) {
-    bw_t b = *bp;
-    for (uint32_t i = 0; i < n; ++i) rice_put(r, &b, s + i, v[i]);
-    *bp = b;
 }
 
 /* The count c with (float)c * lsb == x bit-exactly, if there is one with |c| < limit (limit <=
@@ -359,9 +287,6 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     r->need_data = data_need(c);
     r->need_snap = snap_need();
     r->seq = 1u;
-    for (int s = 0; s < HF_REC_STREAMS; ++s) r->rk.k[s] = 2u;
-    r->rk.k[S_DT] = 0u;
-    r->rk.k[HF_REC_STREAMS] = c->digest ? 1u : 0u; /* the state header's last byte */
     write_params(r);
     r->ok = true;
     return true;
@@ -412,38 +337,35 @@ static void open_data_block(hf_recorder_t *r) {
     r->wp = r->blk + REC_HDR;
     r->crc_wp = r->wp;
     r->crc = 0xFFFFFFFFu;
-    r->acc = 0u;
-    r->nbits = 0u;
     r->n_ticks = 0u;
     r->digest_h = DIGEST_SEED;
-    bw_t b;
-    bw_load(&b, r);
-    /* the state the decoder starts this block from (REC_STATE bytes) */
-    bw_word(&b, r->tick_index);
-    bw_word(&b, r->t_prev);
-    bw_word(&b, (uint32_t)r->imu_off_prev);
-    bw_word(&b, (uint32_t)r->tof_off_prev);
-    bw_word(&b, (uint32_t)r->flow_off_prev);
+    /* the state the decoder starts this block from (REC_STATE bytes = 11 words) */
+    uint32_t *w = r->ring + (r->wp >> 2);
+    w[0] = r->tick_index;
+    w[1] = r->t_prev;
+    w[2] = (uint32_t)r->imu_off_prev;
+    w[3] = (uint32_t)r->tof_off_prev;
+    w[4] = (uint32_t)r->flow_off_prev;
     for (int c = 0; c < HF_REC_IMU_CH; c += 2)
-        bw_word(&b, (uint32_t)(uint16_t)r->imu_last[c] | ((uint32_t)(uint16_t)r->imu_last[c + 1] << 16));
-    bw_word(&b, (uint32_t)r->tof_prev | ((uint32_t)r->rel_prev << 16) | ((uint32_t)r->squal_prev << 24));
-    bw_word(&b, (uint32_t)r->fresh_prev | ((uint32_t)r->pred_mask << 8) | ((uint32_t)r->cfg.season << 16));
-    /* the Rice parameters carry over (and the digest flag): rk's bytes are the next four words */
-    for (int i = 0; i < (HF_REC_STREAMS + 4) / 4; ++i) bw_word(&b, r->rk.w[i]); /* little-endian: k[4i] low */
-    /* 5 + 3 + 2 + 4 words = 56 bytes = REC_STATE */
-    bw_store(&b, r);
-    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* partitions, predictor costs, IMU count, previous command */
+        w[5 + c / 2] = (uint32_t)(uint16_t)r->imu_last[c] | ((uint32_t)(uint16_t)r->imu_last[c + 1] << 16);
+    w[8] = (uint32_t)r->tof_prev | ((uint32_t)r->rel_prev << 16) | ((uint32_t)r->squal_prev << 24);
+    w[9] = (uint32_t)r->fresh_prev | ((uint32_t)r->pred_mask << 8) | ((uint32_t)r->cfg.season << 16);
+    w[10] = r->cfg.digest ? 1u : 0u;
+    r->wp += REC_STATE;
+    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* predictor costs, IMU count, previous command */
     r->open = true;
 }
 
 static void write_snapshot(hf_recorder_t *r);
 
 static void close_data_block(hf_recorder_t *r) {
-    bw_t b;
-    bw_load(&b, r);
-    if (b.nbits > 0u) bw_put(&b, 0u, 32u - b.nbits); /* pad the last word */
-    bw_word(&b, r->cfg.digest ? r->digest_h : 0u);
-    bw_store(&b, r);
+    uint8_t *p = (uint8_t *)r->ring + r->wp;
+    while (r->wp & 3u) { /* pad the last word */
+        *p++ = 0u;
+        r->wp++;
+    }
+    RW(r, r->wp) = r->cfg.digest ? r->digest_h : 0u;
+    r->wp += 4u;
     crc_catch_up(r, 0xFFFFFFFFu);
     block_seal(r, r->blk, r->wp, HF_REC_DATA, r->seq, r->n_ticks, r->crc);
     r->head = r->wp + 4u;
@@ -540,20 +462,28 @@ _Static_assert(sizeof(hf_command_t) == 19u * 4u && offsetof(hf_command_t, reques
 #define CMD_REQUEST_MASK 0x0000FF00u /* word 0: request */
 #define CMD_KIND_MASK 0x000000FFu    /* word 5: traj_kind */
 
-/* The fields that changed (word XORs d, masked): a 19-bit mask, then each changed field, 8 bits
- * for the u8s, 32 for the floats (replay.py decodes it). */
-static void write_command(hf_recorder_t *r, bw_t *b, const hf_command_t *c, const uint32_t d[CMD_WORDS]) {
+/* The fields that changed (word XORs d, masked): a 19-bit mask in 3 bytes, then each changed
+ * field, 1 byte for the u8s, 4 for the floats (replay.py decodes it). */
+static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *c, const uint32_t d[CMD_WORDS]) {
     uint32_t mask = 0u;
     for (uint32_t k = 0; k < CMD_WORDS; ++k)
         if (d[k]) mask |= 1u << k; /* d[0] and d[5] are masked to their u8 field already */
-    bw_put(b, mask, 19u);
+    put_u16(p, mask);
+    p[2] = (uint8_t)(mask >> 16);
+    p += 3;
     for (uint32_t m = mask; m; m &= m - 1u) {
         uint32_t k = (uint32_t)__builtin_ctz(m), w = cmd_word(c, k);
-        if (k == 0u) bw_put(b, (w & CMD_REQUEST_MASK) >> 8, 8u);
-        else if (k == 5u) bw_put(b, w & CMD_KIND_MASK, 8u);
-        else bw_put(b, w, 32u);
+        if (k == 0u) {
+            *p++ = (uint8_t)((w & CMD_REQUEST_MASK) >> 8);
+        } else if (k == 5u) {
+            *p++ = (uint8_t)(w & CMD_KIND_MASK);
+        } else {
+            put32(p, w);
+            p += 4;
+        }
     }
     r->bs.cmd_prev = *c;
+    return p;
 }
 
 static uint32_t dg(uint32_t h, uint32_t w) { return h * DIGEST_MUL + w; }
@@ -640,40 +570,54 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     if (r->n_events) flags |= F_EVENT;
     if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
 
-    bw_t b;
-    bw_load(&b, r);
-    if (flags == (F_IMU | (r->fresh_prev ? F_FRESH : 0u))) {
-        bw_put(&b, 1u, 1u);
+    uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
+    uint8_t *p = p0;
+    uint32_t esc = r->escapes;
+    const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
+    r->t_prev = in->t_us;
+    const uint32_t dt_code = (uint32_t)(dt + DT_BIAS) < DT_ESC ? (uint32_t)(dt + DT_BIAS) : DT_ESC;
+    if (flags >> 8) {
+        p[0] = (uint8_t)(flags | F_EXT | (dt_code << DT_SHIFT));
+        p[1] = (uint8_t)(flags >> 8);
+        p += 2;
     } else {
-        bw_put(&b, flags << 1, 9u);
+        *p++ = (uint8_t)(flags | (dt_code << DT_SHIFT));
     }
+    if (dt_code == DT_ESC) p = put_s8e(p, dt, &esc);
     r->fresh_prev = fresh;
 
-    /* the tick time's residual and the IMU residuals: contexts S_DT, S_IMU .. S_IMU + 5 */
-    int32_t code[1 + HF_REC_IMU_CH];
-    code[0] = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
-    r->t_prev = in->t_us;
-
+    /* the IMU residuals: one signed byte each (ESC8 + the count when wider) */
     if (in->imu_new) {
-        /* predictions and residuals first, then the codes (the coder runs with few registers) */
+        if (flags & F_IMU_OFF) {
+            p = put_s8e(p, (int32_t)((uint32_t)imu_off - (uint32_t)r->imu_off_prev), &esc);
+            r->imu_off_prev = imu_off;
+        }
         const uint32_t season = r->cfg.season;
         const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
         const bool warm = season > 0u && count >= season;
         const bool costed = warm && count < season + HF_REC_COST_WINDOW;
         const uint32_t use_season = warm ? r->pred_mask : 0u;
-        if (!rawmask && !costed) { /* the usual sample: no escape, the predictor choice settled */
+        int32_t res[HF_REC_IMU_CH];
+        uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
+        if (!rawmask && !costed) { /* the usual sample: no raw float, the predictor choice settled */
 #pragma GCC unroll 6
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
-                code[1 + c] = cnt[c] - pred;
+                const int32_t v = cnt[c] - pred;
+                res[c] = v;
+                p[c] = (uint8_t)v;
+                wide |= (uint32_t)((uint32_t)(v + 127) > 254u) << c;
                 r->imu_last[c] = (int16_t)cnt[c];
                 r->hist[c][hpos] = (int16_t)cnt[c];
             }
-        } else if (!rawmask) { /* no escape, during the predictor choice's window (warm: season > 0) */
+        } else if (!rawmask) { /* no raw float, during the predictor choice's window (warm: season > 0) */
 #pragma GCC unroll 6
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t last = r->imu_last[c], old = r->hist[c][hpos], x = cnt[c];
-                code[1 + c] = x - ((use_season & (1u << c)) ? old : last);
+                const int32_t v = x - ((use_season & (1u << c)) ? old : last);
+                res[c] = v;
+                p[c] = (uint8_t)v;
+                wide |= (uint32_t)((uint32_t)(v + 127) > 254u) << c;
                 const int32_t d1 = x - last, ds = x - old;
                 r->bs.cost_prev[c] += (uint32_t)(d1 < 0 ? -d1 : d1);
                 r->bs.cost_season[c] += (uint32_t)(ds < 0 ? -ds : ds);
@@ -681,14 +625,17 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
                 r->hist[c][hpos] = (int16_t)x;
             }
         } else {
+            *p++ = (uint8_t)rawmask;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t last = r->imu_last[c];
                 const int32_t old = season > 0u ? r->hist[c][hpos] : last;
                 const int32_t pred = (use_season & (1u << c)) ? old : last;
                 int32_t x = pred;
+                res[c] = 0;
                 if (!(rawmask & (1u << c))) {
                     x = cnt[c];
-                    code[1 + c] = x - pred;
+                    res[c] = x - pred;
+                    wide |= (uint32_t)((uint32_t)(res[c] + 127) > 254u) << c;
                     if (costed) {
                         int32_t d1 = x - last, ds = x - old;
                         r->bs.cost_prev[c] += (uint32_t)(d1 < 0 ? -d1 : d1);
@@ -701,80 +648,96 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         }
         r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
         r->bs.imu_count = count + 1u;
-        if (!(flags & F_IMU_OFF) && !rawmask) {
-            rice_run(r, &b, S_DT, code, 1u + HF_REC_IMU_CH); /* the usual tick */
+        if (!(wide | rawmask)) {
+            p += HF_REC_IMU_CH; /* the usual sample: six bytes, written above */
         } else {
-            rice_run(r, &b, S_DT, code, 1u);
-            if (flags & F_IMU_OFF) {
-                int32_t d = (int32_t)((uint32_t)imu_off - (uint32_t)r->imu_off_prev);
-                rice_run(r, &b, S_IMU_OFF, &d, 1u);
-                r->imu_off_prev = imu_off;
-            }
-            if (rawmask) bw_put(&b, rawmask, 6u);
+            /* a raw channel: its float's 4 bytes; a wide residual: ESC8 and the count (|count| < 32767) */
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
-                if (rawmask & (1u << c))
-                    bw_put(&b, fbits(c < 3 ? in->gyro_rads[c] : in->acc_ms2[c - 3]), 32u);
-                else
-                    rice_run(r, &b, (uint32_t)(S_IMU + c), &code[1 + c], 1u);
+                if (rawmask & (1u << c)) {
+                    put32(p, fbits(c < 3 ? in->gyro_rads[c] : in->acc_ms2[c - 3]));
+                    p += 4;
+                } else if (wide & (1u << c)) {
+                    *p = ESC8;
+                    put_u16(p + 1, (uint32_t)cnt[c]);
+                    p += 3;
+                    esc++;
+                } else {
+                    *p++ = (uint8_t)res[c];
+                }
             }
         }
-    } else {
-        rice_run(r, &b, S_DT, code, 1u);
     }
 
     if (in->tof_new) {
-        int32_t off = (int32_t)(in->tof_t_us - in->t_us);
-        int32_t t[3]; /* S_TOF_OFF, S_TOF_D, S_TOF_REL */
-        t[0] = (int32_t)((uint32_t)off - (uint32_t)r->tof_off_prev);
+        const int32_t off = (int32_t)(in->tof_t_us - in->t_us);
+        const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->tof_off_prev);
+        uint8_t *tag = p++;
+        uint32_t t = 0u;
+        if (doff) {
+            t |= TOF_OFF;
+            p = put_s8e(p, doff, &esc);
+        }
         r->tof_off_prev = off;
-        rice_run(r, &b, S_TOF_OFF, t, 1u);
-        t[2] = (int32_t)in->tof_reliability - (int32_t)r->rel_prev;
-        r->rel_prev = in->tof_reliability;
         int32_t d;
         if (to_ucount(in->tof_distance_m, r->inv_tof_lsb, r->cfg.tof_lsb_m, &d)) {
-            bw_put(&b, 1u, 1u);
-            t[1] = d - (int32_t)r->tof_prev;
+            t |= TOF_COUNT;
+            put_u16(p, (uint32_t)d);
+            p += 2;
             r->tof_prev = (uint16_t)d;
-            rice_run(r, &b, S_TOF_D, &t[1], 2u);
         } else {
-            bw_put(&b, 0u, 1u);
-            bw_put(&b, fbits(in->tof_distance_m), 32u);
-            rice_run(r, &b, S_TOF_REL, &t[2], 1u);
+            put32(p, fbits(in->tof_distance_m));
+            p += 4;
         }
+        if (in->tof_reliability != r->rel_prev) {
+            t |= TOF_REL;
+            *p++ = in->tof_reliability;
+            r->rel_prev = in->tof_reliability;
+        }
+        *tag = (uint8_t)t;
     }
 
     if (in->flow_new) {
-        int32_t off = (int32_t)(in->flow_t_us - in->t_us);
-        int32_t fl[4]; /* S_FLOW_OFF, S_FLOW_DX, S_FLOW_DY, S_FLOW_SQ */
-        fl[0] = (int32_t)((uint32_t)off - (uint32_t)r->flow_off_prev);
-        fl[1] = in->flow_dx;
-        fl[2] = in->flow_dy;
-        fl[3] = (int32_t)in->flow_squal - (int32_t)r->squal_prev;
+        const int32_t off = (int32_t)(in->flow_t_us - in->t_us);
+        const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->flow_off_prev);
+        uint8_t *tag = p++;
+        uint32_t t = 0u;
+        if (doff) {
+            t |= FLOW_OFF;
+            p = put_s8e(p, doff, &esc);
+        }
         r->flow_off_prev = off;
-        r->squal_prev = in->flow_squal;
-        rice_run(r, &b, S_FLOW_OFF, fl, 4u);
+        p = put_s8e(p, in->flow_dx, &esc);
+        p = put_s8e(p, in->flow_dy, &esc);
+        if (in->flow_squal != r->squal_prev) {
+            t |= FLOW_SQUAL;
+            *p++ = in->flow_squal;
+            r->squal_prev = in->flow_squal;
+        }
+        *tag = (uint8_t)t;
     }
 
-    if (flags & F_CMD) write_command(r, &b, cmd, cdiff);
+    if (flags & F_CMD) p = write_command(r, p, cmd, cdiff);
 
     if (flags & F_EVENT) {
-        bw_put(&b, (uint32_t)r->n_events - 1u, 2u);
+        *p++ = (uint8_t)(r->n_events - 1u);
         for (uint32_t i = 0; i < r->n_events; ++i) {
-            bw_put(&b, r->ev_code[i], 8u);
-            bw_put(&b, r->ev_value[i], 32u);
+            *p = r->ev_code[i];
+            put32(p + 1, r->ev_value[i]);
+            p += 5;
         }
         r->n_events = 0u;
     }
 
-    const uint32_t new_words = (b.wp - r->wp) >> 2;
-    bw_store(&b, r);
-    crc_catch_up(r, new_words + REC_CRC_WORDS); /* this tick's words and some of the lag */
+    r->escapes = esc;
+    const uint32_t new_bytes = (uint32_t)(p - p0);
+    r->wp += new_bytes;
+    crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS); /* this tick's words and some of the lag */
 
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
 
     r->n_ticks++;
     r->tick_index++;
-    uint32_t bytes = r->wp - (r->blk + REC_HDR) + ((r->nbits + 7u) >> 3);
+    uint32_t bytes = r->wp - (r->blk + REC_HDR);
     if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
         /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
          * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
