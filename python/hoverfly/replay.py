@@ -241,18 +241,18 @@ class _Decoder:
                 warm = season > 0 and count >= season
                 use = pred_mask if warm else 0
                 xs, raws = [0] * 6, [0] * 6
+                res = by.take(6)  # six residual bytes, then the raw floats and wide counts in channel order
                 for c in range(6):
                     old = hist[c][hpos] if season > 0 else last[c]
                     pred = old if use & (1 << c) else last[c]
+                    v = res[c]
                     if rawmask & (1 << c):
                         raws[c] = by.u(4)
                         x = pred
+                    elif v == ESC8:
+                        x = by.u(2)  # the count itself
                     else:
-                        v = by.u(1)
-                        if v == ESC8:
-                            x = by.u(2)  # the count itself
-                        else:
-                            x = pred + (v - 256 if v & 0x80 else v)
+                        x = pred + (v - 256 if v & 0x80 else v)
                     x = ((x + 32768) & 0xFFFF) - 32768  # (int16_t)x
                     xs[c] = x
                     last[c] = x

@@ -104,6 +104,7 @@ typedef struct {
     struct {
         uint32_t cost_prev[HF_REC_IMU_CH], cost_season[HF_REC_IMU_CH];
         uint32_t hpos, imu_count;
+        uint32_t cost_ch;       /* the IMU channel whose predictor costs this sample adds to */
         hf_command_t cmd_prev;
     } bs;
     /* snapshot whose CRC is still being computed */

@@ -17,7 +17,6 @@
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define ESC8 0x80u           /* a residual byte that announces the value in the next bytes */
-#define HF_REC_COST_WINDOW 64u /* IMU samples per block the predictor choice looks at */
 #define DIGEST_SEED 2166136261u
 #define DIGEST_MUL 16777619u
 
@@ -595,77 +594,68 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         const uint32_t season = r->cfg.season;
         const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
         const bool warm = season > 0u && count >= season;
-        const bool costed = warm && count < season + HF_REC_COST_WINDOW;
         const uint32_t use_season = warm ? r->pred_mask : 0u;
-        int32_t res[HF_REC_IMU_CH];
+        if (warm) {
+            /* the next block's predictor choice: the two predictors' costs of one channel a sample,
+             * the channels in turn (a sixth of the work of costing all six) */
+            const uint32_t k = r->bs.cost_ch;
+            if (!(rawmask & (1u << k))) {
+                const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
+                r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
+                r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
+            }
+            r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
+        }
+        /* six residual bytes (ESC8 for a residual outside [-127, 127] or a raw channel), then in
+         * channel order a raw channel's float (4 bytes) and a wide residual's count (2 bytes) */
         uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
-        if (!rawmask && !costed) { /* the usual sample: no raw float, the predictor choice settled */
+        if (!rawmask) { /* the usual sample */
 #pragma GCC unroll 6
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
                 const int32_t v = cnt[c] - pred;
-                res[c] = v;
-                p[c] = (uint8_t)v;
-                wide |= (uint32_t)((uint32_t)(v + 127) > 254u) << c;
+                const uint32_t w = (uint32_t)(v + 127) > 254u;
+                p[c] = w ? (uint8_t)ESC8 : (uint8_t)v;
+                wide |= w << c;
                 r->imu_last[c] = (int16_t)cnt[c];
                 r->hist[c][hpos] = (int16_t)cnt[c];
             }
-        } else if (!rawmask) { /* no raw float, during the predictor choice's window (warm: season > 0) */
-#pragma GCC unroll 6
-            for (int c = 0; c < HF_REC_IMU_CH; ++c) {
-                const int32_t last = r->imu_last[c], old = r->hist[c][hpos], x = cnt[c];
-                const int32_t v = x - ((use_season & (1u << c)) ? old : last);
-                res[c] = v;
-                p[c] = (uint8_t)v;
-                wide |= (uint32_t)((uint32_t)(v + 127) > 254u) << c;
-                const int32_t d1 = x - last, ds = x - old;
-                r->bs.cost_prev[c] += (uint32_t)(d1 < 0 ? -d1 : d1);
-                r->bs.cost_season[c] += (uint32_t)(ds < 0 ? -ds : ds);
-                r->imu_last[c] = (int16_t)x;
-                r->hist[c][hpos] = (int16_t)x;
+            p += HF_REC_IMU_CH;
+            for (uint32_t m = wide; m; m &= m - 1u) {
+                put_u16(p, (uint32_t)cnt[__builtin_ctz(m)]);
+                p += 2;
+                esc++;
             }
         } else {
             *p++ = (uint8_t)rawmask;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
-                const int32_t last = r->imu_last[c];
-                const int32_t old = season > 0u ? r->hist[c][hpos] : last;
-                const int32_t pred = (use_season & (1u << c)) ? old : last;
-                int32_t x = pred;
-                res[c] = 0;
+                const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
+                int32_t x = pred; /* a raw channel's count is unknown: its predictors carry on from pred */
+                p[c] = (uint8_t)ESC8;
                 if (!(rawmask & (1u << c))) {
                     x = cnt[c];
-                    res[c] = x - pred;
-                    wide |= (uint32_t)((uint32_t)(res[c] + 127) > 254u) << c;
-                    if (costed) {
-                        int32_t d1 = x - last, ds = x - old;
-                        r->bs.cost_prev[c] += (uint32_t)(d1 < 0 ? -d1 : d1);
-                        r->bs.cost_season[c] += (uint32_t)(ds < 0 ? -ds : ds);
-                    }
+                    const int32_t v = x - pred;
+                    const uint32_t w = (uint32_t)(v + 127) > 254u;
+                    if (!w) p[c] = (uint8_t)v;
+                    wide |= w << c;
                 }
                 r->imu_last[c] = (int16_t)x;
                 r->hist[c][hpos] = (int16_t)x;
             }
-        }
-        r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
-        r->bs.imu_count = count + 1u;
-        if (!(wide | rawmask)) {
-            p += HF_REC_IMU_CH; /* the usual sample: six bytes, written above */
-        } else {
-            /* a raw channel: its float's 4 bytes; a wide residual: ESC8 and the count (|count| < 32767) */
+            p += HF_REC_IMU_CH;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 if (rawmask & (1u << c)) {
                     put32(p, fbits(c < 3 ? in->gyro_rads[c] : in->acc_ms2[c - 3]));
                     p += 4;
                 } else if (wide & (1u << c)) {
-                    *p = ESC8;
-                    put_u16(p + 1, (uint32_t)cnt[c]);
-                    p += 3;
+                    put_u16(p, (uint32_t)cnt[c]);
+                    p += 2;
                     esc++;
-                } else {
-                    *p++ = (uint8_t)res[c];
                 }
             }
         }
+        r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
+        r->bs.imu_count = count + 1u;
     }
 
     if (in->tof_new) {
