@@ -595,7 +595,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
         const bool warm = season > 0u && count >= season;
         const uint32_t use_season = warm ? r->pred_mask : 0u;
-        if (warm) {
+        if (warm && !flow_step) { /* (not on a flow frame's step: the flight's heaviest ticks) */
             /* the next block's predictor choice: the two predictors' costs of one channel a sample,
              * the channels in turn (a sixth of the work of costing all six) */
             const uint32_t k = r->bs.cost_ch;
@@ -721,7 +721,9 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     r->escapes = esc;
     const uint32_t new_bytes = (uint32_t)(p - p0);
     r->wp += new_bytes;
-    crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS); /* this tick's words and some of the lag */
+    /* this tick's words and some of the lag; none on a flow frame's step (the flight's heaviest
+     * ticks): the next ticks catch up (REC_CRC_WORDS more than their own each) */
+    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
 
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
 
@@ -742,9 +744,11 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
             r->close_deferred++;
         }
     }
-    /* a snapshot's CRC, a chunk a tick, on ticks without the block work and not busy */
+    /* a snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
+     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick) */
     if (r->snap_pending) {
-        if ((!busy && !block_work) || r->snap_deferred >= REC_DEFER_MAX) {
+        if ((!busy && !block_work) || (r->snap_deferred >= REC_DEFER_MAX && !flow_step) ||
+            r->snap_deferred >= 2u * REC_DEFER_MAX) {
             snapshot_crc_step(r, r->cfg.snapshot_chunk);
             r->snap_deferred = 0u;
         } else {
