@@ -140,6 +140,55 @@ def test_an_older_format_version_stops_there(flight):
     assert db.n == sum(b.n_ticks for b in d.data_blocks[:3])
 
 
+def _with_n_ticks(raw: bytes, blk, n_ticks: int) -> bytes:
+    """The dump with one block's n_ticks changed and its CRC made right again (zlib.crc32 of the
+    payload and the header, as recorder.h specifies)."""
+    import zlib
+
+    out = bytearray(raw)
+    w2 = int.from_bytes(out[blk.offset + 8:blk.offset + 12], "little")
+    out[blk.offset + 8:blk.offset + 12] = ((w2 & 0xFFFF0000) | n_ticks).to_bytes(4, "little")
+    end = blk.offset + 12 + len(blk.payload)
+    crc = zlib.crc32(bytes(out[blk.offset + 12:end]) + bytes(out[blk.offset:blk.offset + 12]))
+    out[end:end + 4] = crc.to_bytes(4, "little")
+    return bytes(out)
+
+
+def test_a_block_decodes_exactly_its_bytes(flight):
+    """Format v3 has no per-block bit count: the decoder reads n_ticks ticks and then must stand at
+    the block's zero padding (fewer than 4 bytes). A block whose header claims one tick more or one
+    less (CRC made valid, so only the byte accounting can catch it) stops decoding there with the
+    reason, keeping exactly the blocks before it (bound: 0 ticks of the bad block decoded)."""
+    _s, path = flight
+    raw = path.read_bytes()
+    d = replay.decode(raw)
+    blk = d.data_blocks[3]
+    before = sum(b.n_ticks for b in d.data_blocks[:3])
+    more = replay.decode(_with_n_ticks(raw, blk, blk.n_ticks + 1))
+    assert more.stop.startswith(f"stopped at byte {blk.offset}") and "inside a tick" in more.stop
+    assert more.n == before
+    less = replay.decode(_with_n_ticks(raw, blk, blk.n_ticks - 1))
+    assert less.stop.startswith(f"stopped at byte {blk.offset}") and "zero padding" in less.stop
+    assert less.n == before
+
+
+def test_wide_residuals_round_trip(tools, tmp_path):
+    """At four times the plant's vibration many IMU residuals do not fit the one-byte code
+    (measured below: the lag-16 residual of acc z is outside [-127, 127] on > 10 % of the ticks), so
+    the escape (ESC8 + the 16-bit count) carries them; every IMU sample still decodes bit-exactly
+    and replay reproduces every block's digest."""
+    s = m4.plant_stream(tmp_path / "v4.bin", seconds=6, vibration=4.0, record=tmp_path / "v4_rec.bin")
+    d = replay.decode(tmp_path / "v4_rec.bin")
+    assert d.stop is None and d.n == s.n
+    for name in ("gyro_rads", "acc_ms2", "imu_t_us", "t_us"):
+        assert np.array_equal(_bits(d.inputs[name]), _bits(s.inputs[name])), name
+    cnt = np.rint(s.inputs["acc_ms2"][:, 2] / np.float32(d.config["acc_lsb_ms2"])).astype(np.int64)
+    wide = np.abs(cnt[16:] - cnt[:-16]) > 127
+    assert wide.mean() > 0.10  # the escape path really ran (neither predictor fits a byte there)
+    rp = replay.verify_digests(replay.replay(d))
+    assert rp.digest_failed == [] and rp.digest_checked > 0
+
+
 def test_truncated_dump(flight):
     _s, path = flight
     raw = path.read_bytes()

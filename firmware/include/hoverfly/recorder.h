@@ -8,14 +8,16 @@
  * tick's outputs and estimates is folded into its block so replay can prove the recomputation is
  * bit-identical to what the robot computed.
  *
- * Why it is small (docs/firmware-port.md has the numbers): sensor values are stored as the
- * integer counts the sensors produced (the drivers make floats as (float)count * lsb, so the
- * recorder inverts that and checks it is exact, else it stores the float bits: always lossless),
- * as residuals of a predictor (the previous sample, or the sample one flapping period ago for the
- * IMU, chosen per channel and block), zigzag + Rice coded with the parameter of each context set
- * from its previous 16 codes (partitioned Rice, as FLAC partitions; no per-code adaptation).
- * A tick with only an IMU sample, the usual timing and an unchanged command costs one flag bit,
- * the tick-time jitter and six Rice codes.
+ * Why it is small and cheap (docs/firmware-port.md has the numbers; format version 3): sensor values
+ * are stored as the integer counts the sensors produced (the drivers make floats as
+ * (float)count * lsb, so the recorder inverts that and checks it is exact, else it stores the
+ * float bits: always lossless), the IMU's as residuals of a predictor (the previous sample, or the
+ * sample one flapping period ago, chosen per channel and block), all byte-aligned: a flags byte
+ * that also carries the tick-time jitter (-3..3 us), one signed byte per IMU residual (an escape
+ * byte and the 16-bit count when it is wider), and ToF/flow/command/event fields only when new.
+ * A usual tick (IMU sample only, the usual jitter, the command unchanged) is 7 bytes. Version 2
+ * coded the same values with adaptive Rice codes (~8 B/tick on the plant stream instead of ~10,
+ * ~300 instructions a tick more).
  *
  * Memory: [PARAMS block][ring of DATA / SNAPSHOT blocks]. When the ring is full the oldest blocks
  * are dropped. Blocks are never split at the ring's end. Each block is self-contained (its first
@@ -23,14 +25,17 @@
  * replay then restarts from the first SNAPSHOT.
  *
  * Block layout (little-endian; total 16 + payload_len bytes, a multiple of 4):
- *   u8 'H', u8 'R', u8 type (1 PARAMS, 2 DATA, 3 SNAPSHOT, 4 END), u8 version (1),
+ *   u8 'H', u8 'R', u8 type (1 PARAMS, 2 DATA, 3 SNAPSHOT, 4 END), u8 version (HF_REC_VERSION),
  *   u32 seq (0 = PARAMS, then one per block), u16 n_ticks, u16 payload_len, payload,
  *   u32 crc = CRC-32/IEEE of (payload, then the 12 header bytes)  [zlib.crc32(payload + hdr)]
  *
- * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, at most 4
- * words a tick, so neither opening a block, whose 56-byte state header is written at once, nor
- * closing one costs a pass over the block); a snapshot is a copy of hf_flight_t, its CRC spread
- * over the following ticks (snapshot_chunk bytes each).
+ * A DATA block's payload: a 44-byte state header (the decoder's starting point), the ticks' bytes
+ * (recorder.c documents them; replay.py decodes them), zero bytes to a whole word, the digest word.
+ *
+ * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, the tick's
+ * words and 3 more a tick, none on a flow frame's step, so neither opening a block, whose state
+ * header is written at once, nor closing one costs a pass over the block); a snapshot is a copy of
+ * hf_flight_t, its CRC spread over the following ticks (snapshot_chunk bytes each).
  */
 #ifndef HOVERFLY_RECORDER_H
 #define HOVERFLY_RECORDER_H

@@ -1,4 +1,16 @@
-/* recorder.c — the flight recorder (recorder.h): predictors, adaptive Rice coding, the block ring.
+/* recorder.c — the flight recorder (recorder.h): predictors, byte-aligned tick coding (format v3),
+ * the block ring.
+ *
+ * One tick's bytes, in this order (replay.py _Decoder.block reads them):
+ *   flags byte: F_IMU F_TOF F_FLOW F_FRESH F_EXT in bits 0-4, bits 5-7 the tick-time residual + 3
+ *     (7: the residual follows as put_s8e); F_EXT: a second byte, F_IMU_OFF F_IMU_RAW F_CMD F_EVENT
+ *   [F_IMU_OFF] put_s8e: change of imu_t_us - t_us      [F_IMU_RAW] the raw-channel mask byte
+ *   [F_IMU] six residual bytes (ESC8: raw channel or a residual outside [-127, 127]), then in
+ *     channel order a raw channel's float bits (4 bytes) and a wide residual's count (2 bytes)
+ *   [F_TOF] tag byte (TOF_*), [put_s8e offset change], u16 count or the float's 4 bytes, [reliability]
+ *   [F_FLOW] tag byte (FLOW_*), [put_s8e offset change], dx and dy (put_s8e), [squal]
+ *   [F_CMD] 3-byte field mask, the changed fields (1 byte for the u8s, 4 for the floats)
+ *   [F_EVENT] count - 1, then per event its code byte and 4-byte value
  *
  * The byte format is decoded by python/hoverfly/replay.py; any change here is a change there
  * (and of HF_REC_VERSION). Everything is integer arithmetic except the float -> count inversion,
