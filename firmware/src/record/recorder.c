@@ -303,21 +303,27 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     return true;
 }
 
-/* Word copy (both 4-byte aligned): on the M4 24 words per pass, two LDM/STM pairs of twelve
- * registers (a snapshot, ~3 KB, in 32 passes: ~200 instructions instead of ~400 with one pair of
- * eight). */
+/* Word copy (both 4-byte aligned): on the M4 48 words per pass, four LDM/STM pairs of twelve
+ * registers, then 12 per pass (a snapshot, ~3.2 KB: 16 + 2 passes, ~200 instructions; measured
+ * ~285 with 24 words per pass). */
 static void copy_words(void *dst, const void *src, uint32_t n) {
     uint32_t *d = dst;
     const uint32_t *s = src;
 #if defined(__arm__) && defined(__thumb2__)
-    for (; n >= 24u; n -= 24u)
-        __asm__ volatile("ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
-                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
-                         "ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
-                         "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}"
+#define HF_LDM12 "ldmia %1!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+#define HF_STM12 "stmia %0!, {r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, lr}\n\t"
+    for (; n >= 48u; n -= 48u) /* the loop's own 3 instructions once per 48 words */
+        __asm__ volatile(HF_LDM12 HF_STM12 HF_LDM12 HF_STM12 HF_LDM12 HF_STM12 HF_LDM12 HF_STM12
                          : "+r"(d), "+r"(s)
                          :
                          : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "lr", "memory");
+    for (; n >= 12u; n -= 12u)
+        __asm__ volatile(HF_LDM12 HF_STM12
+                         : "+r"(d), "+r"(s)
+                         :
+                         : "r2", "r3", "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "r12", "lr", "memory");
+#undef HF_LDM12
+#undef HF_STM12
 #endif
     while (n--) *d++ = *s++;
 }
