@@ -84,12 +84,8 @@ static uint32_t crc_bytes(const uint32_t *t, uint32_t crc, const uint8_t *p, siz
     return crc;
 }
 
-static void put32(uint8_t *p, uint32_t v) {
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-    p[2] = (uint8_t)(v >> 16);
-    p[3] = (uint8_t)(v >> 24);
-}
+/* a little-endian word at any byte address (one STR on the M4, which allows unaligned STR) */
+static inline void put32(uint8_t *p, uint32_t v) { memcpy(p, &v, sizeof v); }
 
 static uint32_t fbits(float f) {
     uint32_t u;
@@ -192,8 +188,8 @@ static void block_seal(hf_recorder_t *r, uint32_t blk, uint32_t end, uint32_t ty
  * the CRC runs behind the writer over the completed words (crc_catch_up), closing the block pads
  * its last word with zero bytes. */
 HF_REC_INLINE void put_u16(uint8_t *p, uint32_t v) {
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
+    const uint16_t h = (uint16_t)v;
+    memcpy(p, &h, sizeof h); /* one STRH */
 }
 
 /* v in [-127, 127]: one byte; else ESC8 and v in 4 bytes (the time offsets and the tick time). */
