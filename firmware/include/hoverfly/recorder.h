@@ -8,14 +8,16 @@
  * tick's outputs and estimates is folded into its block so replay can prove the recomputation is
  * bit-identical to what the robot computed.
  *
- * Why it is small (docs/firmware-port.md has the numbers): sensor values are stored as the
- * integer counts the sensors produced (the drivers make floats as (float)count * lsb, so the
- * recorder inverts that and checks it is exact, else it stores the float bits: always lossless),
- * as residuals of a predictor (the previous sample, or the sample one flapping period ago for the
- * IMU, chosen per channel and block), zigzag + Rice coded with the parameter of each context set
- * from its previous 16 codes (partitioned Rice, as FLAC partitions; no per-code adaptation).
- * A tick with only an IMU sample, the usual timing and an unchanged command costs one flag bit,
- * the tick-time jitter and six Rice codes.
+ * Why it is small and cheap (docs/firmware-port.md has the numbers; format version 3): sensor values
+ * are stored as the integer counts the sensors produced (the drivers make floats as
+ * (float)count * lsb, so the recorder inverts that and checks it is exact, else it stores the
+ * float bits: always lossless), the IMU's as residuals of a predictor (the previous sample, or the
+ * sample one flapping period ago, chosen per channel and block), all byte-aligned: a flags byte
+ * that also carries the tick-time jitter (-3..3 us), one signed byte per IMU residual (an escape
+ * byte and the 16-bit count when it is wider), and ToF/flow/command/event fields only when new.
+ * A usual tick (IMU sample only, the usual jitter, the command unchanged) is 7 bytes. Version 2
+ * coded the same values with adaptive Rice codes (~8 B/tick on the plant stream instead of ~10,
+ * ~300 instructions a tick more).
  *
  * Memory: [PARAMS block][ring of DATA / SNAPSHOT blocks]. When the ring is full the oldest blocks
  * are dropped. Blocks are never split at the ring's end. Each block is self-contained (its first
@@ -23,14 +25,17 @@
  * replay then restarts from the first SNAPSHOT.
  *
  * Block layout (little-endian; total 16 + payload_len bytes, a multiple of 4):
- *   u8 'H', u8 'R', u8 type (1 PARAMS, 2 DATA, 3 SNAPSHOT, 4 END), u8 version (1),
+ *   u8 'H', u8 'R', u8 type (1 PARAMS, 2 DATA, 3 SNAPSHOT, 4 END), u8 version (HF_REC_VERSION),
  *   u32 seq (0 = PARAMS, then one per block), u16 n_ticks, u16 payload_len, payload,
  *   u32 crc = CRC-32/IEEE of (payload, then the 12 header bytes)  [zlib.crc32(payload + hdr)]
  *
- * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, at most 4
- * words a tick, so neither opening a block, whose 56-byte state header is written at once, nor
- * closing one costs a pass over the block); a snapshot is a copy of hf_flight_t, its CRC spread
- * over the following ticks (snapshot_chunk bytes each).
+ * A DATA block's payload: a 44-byte state header (the decoder's starting point), the ticks' bytes
+ * (recorder.c documents them; replay.py decodes them), zero bytes to a whole word, the digest word.
+ *
+ * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, the tick's
+ * words and 3 more a tick, none on a flow frame's step, so neither opening a block, whose state
+ * header is written at once, nor closing one costs a pass over the block); a snapshot is a copy of
+ * hf_flight_t, its CRC spread over the following ticks (snapshot_chunk bytes each).
  */
 #ifndef HOVERFLY_RECORDER_H
 #define HOVERFLY_RECORDER_H
@@ -41,13 +46,12 @@
 
 #include "hoverfly/flight.h"
 
-#define HF_REC_VERSION 2u /* 2: hf_flight_t's field order and the commander's goto fields (snapshots are raw hf_flight_t) */
+#define HF_REC_VERSION 3u /* 3: byte-aligned tick coding (2: adaptive Rice; hf_flight_t's field order of round 4) */
 #define HF_REC_PARAMS 1u
 #define HF_REC_DATA 2u
 #define HF_REC_SNAPSHOT 3u
 #define HF_REC_END 4u
 
-#define HF_REC_STREAMS 15   /* adaptive Rice contexts (recorder.c: S_*) */
 #define HF_REC_IMU_CH 6     /* gyro x y z, acc x y z */
 #define HF_REC_SEASON_MAX 32
 #define HF_REC_MAX_EVENTS 4
@@ -88,10 +92,8 @@ typedef struct {
     uint32_t need_data, need_snap;
     bool ok, open;
     /* the open data block */
-    uint32_t blk, wp;           /* offsets in the ring: block start, next word */
+    uint32_t blk, wp;           /* offsets in the ring: block start, next byte */
     uint32_t crc, crc_wp;       /* CRC of the block's words before crc_wp (it runs behind wp) */
-    uint32_t acc;               /* bit writer: nbits (< 32) pending bits, LSB first */
-    uint32_t nbits;
     uint32_t n_ticks;
     uint32_t digest_h;
     /* coder state (carried across blocks through each block's state header) */
@@ -103,17 +105,11 @@ typedef struct {
     uint16_t tof_prev;
     uint8_t rel_prev, squal_prev, fresh_prev;
     uint8_t pred_mask;          /* bit c: IMU channel c uses the seasonal predictor this block */
-    /* Rice parameter per context, from its previous partition; the byte after the last context
-     * is the digest flag, so the four words are the block state header's last four */
-    union {
-        uint8_t k[HF_REC_STREAMS + 1];
-        uint32_t w[(HF_REC_STREAMS + 4) / 4];
-    } rk;
     /* coder state that restarts with each block (zeroed at once when a block opens) */
     struct {
-        uint32_t rpart[HF_REC_STREAMS];  /* Rice partition per context: code sum | count << 27 */
         uint32_t cost_prev[HF_REC_IMU_CH], cost_season[HF_REC_IMU_CH];
         uint32_t hpos, imu_count;
+        uint32_t cost_ch;       /* the IMU channel whose predictor costs this sample adds to */
         hf_command_t cmd_prev;
     } bs;
     /* snapshot whose CRC is still being computed */
