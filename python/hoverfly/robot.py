@@ -383,12 +383,16 @@ SCHEMA: Dict[str, Any] = {
             "hoverfly_kp_xy": Num("1/s^2", required=False, **_POS, doc="hoverfly stack: position.kp_xy"),
             "hoverfly_kd_xy": Num("1/s", required=False, **_POS, doc="hoverfly stack: position.kd_xy"),
             "hoverfly_ki_xy": Num("1/s^3", required=False, lo=0.0, doc="hoverfly stack: position.ki_xy"),
+            "hoverfly_kp_z": Num("1/s^2", required=False, **_POS, doc="hoverfly stack: position.kp_z"),
+            "hoverfly_kd_z": Num("1/s", required=False, **_POS, doc="hoverfly stack: position.kd_z"),
         }
     ),
     # the hoverfly stack's estimator settings this robot needs (docs/experiments.md)
     "estimator": Table(
         {
             "lateral_accel_noise_ms2": Num("m/s^2", **_POS, doc="hoverfly stack: lateral.accel_noise_ms2"),
+            "lateral_bias_noise_ms2": Num("m/s^2/sqrt(s)", required=False, **_POS,
+                                          doc="hoverfly stack: lateral.bias_noise_ms2"),
         },
         required=False,
     ),
@@ -1275,7 +1279,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     }
     if "estimator" in data:
         hover_only["lateral.accel_noise_ms2"] = data["estimator"]["lateral_accel_noise_ms2"]
-    for k in ("kp_xy", "kd_xy", "ki_xy"):
+        if "lateral_bias_noise_ms2" in data["estimator"]:
+            hover_only["lateral.bias_noise_ms2"] = data["estimator"]["lateral_bias_noise_ms2"]
+    for k in ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z"):
         if f"hoverfly_{k}" in data["controller"]:
             hover_only[f"position.{k}"] = data["controller"][f"hoverfly_{k}"]
     derived["firmware_common"] = common
@@ -1380,6 +1386,9 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         "position.kp_xy": S.get("controller.hoverfly_kp_xy", ""),
         "position.kd_xy": S.get("controller.hoverfly_kd_xy", ""),
         "position.ki_xy": S.get("controller.hoverfly_ki_xy", ""),
+        "position.kp_z": S.get("controller.hoverfly_kp_z", ""),
+        "position.kd_z": S.get("controller.hoverfly_kd_z", ""),
+        "lateral.bias_noise_ms2": S.get("estimator.lateral_bias_noise_ms2", ""),
         "cal.gyro_bias_rads": "derived: sensors.imu gyro_bias + drive_frac(hover) x gyro_bias_flap + "
                               "calibration.gyro_bias_residual_rads (a bias estimated from a prior flight)",
         "cal.trim_roll_rad": S["calibration.trim_roll_rad"],
