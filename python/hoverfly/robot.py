@@ -393,6 +393,7 @@ SCHEMA: Dict[str, Any] = {
             "lateral_accel_noise_ms2": Num("m/s^2", **_POS, doc="hoverfly stack: lateral.accel_noise_ms2"),
             "lateral_bias_noise_ms2": Num("m/s^2/sqrt(s)", required=False, **_POS,
                                           doc="hoverfly stack: lateral.bias_noise_ms2"),
+            "lateral_gate_sigma": Num("1", required=False, lo=0.0, doc="hoverfly stack: lateral.gate_sigma"),
         },
         required=False,
     ),
@@ -1281,6 +1282,8 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         hover_only["lateral.accel_noise_ms2"] = data["estimator"]["lateral_accel_noise_ms2"]
         if "lateral_bias_noise_ms2" in data["estimator"]:
             hover_only["lateral.bias_noise_ms2"] = data["estimator"]["lateral_bias_noise_ms2"]
+        if "lateral_gate_sigma" in data["estimator"]:
+            hover_only["lateral.gate_sigma"] = data["estimator"]["lateral_gate_sigma"]
     for k in ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z"):
         if f"hoverfly_{k}" in data["controller"]:
             hover_only[f"position.{k}"] = data["controller"][f"hoverfly_{k}"]
@@ -1389,6 +1392,7 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         "position.kp_z": S.get("controller.hoverfly_kp_z", ""),
         "position.kd_z": S.get("controller.hoverfly_kd_z", ""),
         "lateral.bias_noise_ms2": S.get("estimator.lateral_bias_noise_ms2", ""),
+        "lateral.gate_sigma": S.get("estimator.lateral_gate_sigma", ""),
         "cal.gyro_bias_rads": "derived: sensors.imu gyro_bias + drive_frac(hover) x gyro_bias_flap + "
                               "calibration.gyro_bias_residual_rads (a bias estimated from a prior flight)",
         "cal.trim_roll_rad": S["calibration.trim_roll_rad"],
