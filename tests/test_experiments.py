@@ -185,12 +185,13 @@ def test_hoverfly_stack_flies_the_short_experiments():
 @pytest.mark.parametrize("name, metric, bound", [
     # the flow sensor clamps at 7.4 rad/s on most of the circle: the hoverfly stack keeps a clamped
     # axis as a lower bound (flow.sat_frac) where the paper stack believes the low reading. Short,
-    # seed 0: 3.3 vs 9.9 cm (0.34); without the bound (flow.sat_frac 0) 10.1 cm (1.02)
+    # seed 0, the plant with lift noise and gust: 5.12 vs 12.38 cm (0.41); without the bound
+    # (flow.sat_frac 0) 17.5 cm (1.42)
     ("circle", "lateral_rms_cm", 0.6),
-    # the same on the setpoint's fast transition: 1.1 vs 6.8 cm (0.16); 3.2 cm (0.47) without it
+    # the same on the setpoint's fast transition: 1.11 vs 6.80 cm (0.16); 3.97 cm (0.58) without it
     ("setpoint_40cm", "lateral_rms_cm", 0.3),
-    # the tilt-bias states learn the 1.4 deg tilt the attitude filter cannot see: 0.46 vs 1.22 cm
-    # (0.38) in the 4 s hover; without them (lateral.bias_noise_ms2 0) 1.42 cm (1.16)
+    # the tilt-bias states learn the apparent tilt and the gust the attitude filter cannot see:
+    # 0.31 vs 0.90 cm (0.34) in the 4 s hover; without them (lateral.bias_noise_ms2 0) 0.64 cm (0.72)
     ("hover_5cm", "est_lateral_rms_cm", 0.6),
 ])
 def test_hoverfly_stack_improves_on_the_paper_stack(name, metric, bound):

@@ -211,6 +211,27 @@ def test_firmware_overrides_accepted_by_make_params(robot, stack):
     assert firmware.calibration_unpack(blob)["lift_table_n"] == pytest.approx(params["cal.lift_table_n"])
 
 
+def test_hoverfly_stack_settings_reach_only_the_hoverfly_stack(robot):
+    """The description's hoverfly_* gains and [estimator] keys are the hoverfly stack's alone:
+    its overrides carry exactly the description's values, the paper stack's parameters stay the C
+    defaults (the Improvement ratio compares against the paper's own configuration)."""
+    firmware = pytest.importorskip("hoverfly.firmware")
+    d = robot.data
+    keys = {"position.kp_xy": d["controller"]["hoverfly_kp_xy"], "position.kd_xy": d["controller"]["hoverfly_kd_xy"],
+            "position.ki_xy": d["controller"]["hoverfly_ki_xy"], "position.kp_z": d["controller"]["hoverfly_kp_z"],
+            "position.kd_z": d["controller"]["hoverfly_kd_z"],
+            "lateral.accel_noise_ms2": d["estimator"]["lateral_accel_noise_ms2"],
+            "lateral.bias_noise_ms2": d["estimator"]["lateral_bias_noise_ms2"],
+            "lateral.gate_sigma": d["estimator"]["lateral_gate_sigma"]}
+    hov, pap = robot.firmware_overrides("hoverfly"), robot.firmware_overrides("paper")
+    paper_params = firmware.make_params("paper", pap)
+    paper_defaults = firmware.default_params("paper")
+    for k, v in keys.items():
+        assert hov[k] == v, k
+        assert k not in pap and paper_params[k] == paper_defaults[k], k
+        assert f"firmware.{k}" in robot.sources() and robot.sources()[f"firmware.{k}"].startswith("assumption:"), k
+
+
 def test_allocation_from_the_layout(robot):
     ov = robot.firmware_overrides("hoverfly")
     x, y, k = (np.array(ov[f"allocate.{n}"]) for n in ("module_x_m", "module_y_m", "yaw_arm_m"))
