@@ -220,6 +220,7 @@ def test_hoverfly_stack_settings_reach_only_the_hoverfly_stack(robot):
     keys = {"position.kp_xy": d["controller"]["hoverfly_kp_xy"], "position.kd_xy": d["controller"]["hoverfly_kd_xy"],
             "position.ki_xy": d["controller"]["hoverfly_ki_xy"], "position.kp_z": d["controller"]["hoverfly_kp_z"],
             "position.kd_z": d["controller"]["hoverfly_kd_z"],
+            "commander.land_detect_speed_ms": d["controller"]["hoverfly_land_detect_speed_ms"],
             "lateral.accel_noise_ms2": d["estimator"]["lateral_accel_noise_ms2"],
             "lateral.bias_noise_ms2": d["estimator"]["lateral_bias_noise_ms2"],
             "lateral.gate_sigma": d["estimator"]["lateral_gate_sigma"]}

@@ -385,6 +385,8 @@ SCHEMA: Dict[str, Any] = {
             "hoverfly_ki_xy": Num("1/s^3", required=False, lo=0.0, doc="hoverfly stack: position.ki_xy"),
             "hoverfly_kp_z": Num("1/s^2", required=False, **_POS, doc="hoverfly stack: position.kp_z"),
             "hoverfly_kd_z": Num("1/s", required=False, **_POS, doc="hoverfly stack: position.kd_z"),
+            "hoverfly_land_detect_speed_ms": Num("m/s", required=False, **_POS,
+                                                 doc="hoverfly stack: commander.land_detect_speed_ms"),
         }
     ),
     # the hoverfly stack's estimator settings this robot needs (docs/experiments.md)
@@ -1287,6 +1289,8 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
     for k in ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z"):
         if f"hoverfly_{k}" in data["controller"]:
             hover_only[f"position.{k}"] = data["controller"][f"hoverfly_{k}"]
+    if "hoverfly_land_detect_speed_ms" in data["controller"]:
+        hover_only["commander.land_detect_speed_ms"] = data["controller"]["hoverfly_land_detect_speed_ms"]
     derived["firmware_common"] = common
     derived["firmware_hoverfly"] = hover_only
 
@@ -1391,6 +1395,7 @@ def _build(data: Dict[str, Any], chk: _Checker, path: Path, file: str, config: s
         "position.ki_xy": S.get("controller.hoverfly_ki_xy", ""),
         "position.kp_z": S.get("controller.hoverfly_kp_z", ""),
         "position.kd_z": S.get("controller.hoverfly_kd_z", ""),
+        "commander.land_detect_speed_ms": S.get("controller.hoverfly_land_detect_speed_ms", ""),
         "lateral.bias_noise_ms2": S.get("estimator.lateral_bias_noise_ms2", ""),
         "lateral.gate_sigma": S.get("estimator.lateral_gate_sigma", ""),
         "cal.gyro_bias_rads": "derived: sensors.imu gyro_bias + drive_frac(hover) x gyro_bias_flap + "
