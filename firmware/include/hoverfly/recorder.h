@@ -116,8 +116,12 @@ typedef struct {
     bool snap_pending;
     uint32_t snap_blk, snap_done, snap_len, snap_crc;
     uint32_t blocks_since_snap;
-    /* ticks a due snapshot CRC chunk / block seal has waited (ToF or flow on them) */
-    uint32_t snap_deferred, close_deferred;
+    /* a closed data block whose CRC is still being finished (its words [seal_crc_wp, seal_end)
+     * and its header: on a later quiet tick, not on the tick that closes it and opens the next) */
+    bool seal_pending;
+    uint32_t seal_blk, seal_end, seal_crc_wp, seal_crc;
+    /* ticks a due snapshot CRC chunk / block close / pending seal has waited (ToF or flow on them) */
+    uint32_t snap_deferred, close_deferred, seal_deferred;
     /* events queued for the next tick */
     uint8_t n_events;
     uint8_t ev_code[HF_REC_MAX_EVENTS];

@@ -27,6 +27,7 @@
                                 then a seal waits only for a tick without a flow frame's step,
                                 up to twice as long (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
+#define REC_SEAL_WORDS 8u   /* words of a closed block's CRC finished per tick by seal_step */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define ESC8 0x80u           /* a residual byte that announces the value in the next bytes */
 #define DIGEST_SEED 2166136261u
@@ -135,10 +136,12 @@ static uint32_t block_size_at(const hf_recorder_t *r, uint32_t off) {
 }
 
 static void snapshot_crc_step(hf_recorder_t *r, uint32_t max_bytes);
+static void seal_step(hf_recorder_t *r, uint32_t max_words);
 
 /* Drop the oldest block. */
 static void evict_one(hf_recorder_t *r) {
     if (r->snap_pending && r->tail == r->snap_blk) snapshot_crc_step(r, 0xFFFFFFFFu);
+    if (r->seal_pending && r->tail == r->seal_blk) seal_step(r, 0xFFFFFFFFu);
     r->tail += block_size_at(r, r->tail);
     r->nblocks--;
     r->evicted_blocks++;
@@ -371,7 +374,28 @@ static void open_data_block(hf_recorder_t *r) {
 
 static void write_snapshot(hf_recorder_t *r);
 
+/* Finish a closed data block's CRC: its remaining words, at most max_words of them, then (when
+ * they are done) its header words and the CRC word, as block_seal does. */
+__attribute__((noinline)) static void seal_step(hf_recorder_t *r, uint32_t max_words) {
+    uint32_t p = r->seal_crc_wp;
+    uint32_t n = (r->seal_end - p) >> 2;
+    if (n > max_words) n = max_words;
+    const uint32_t *w = r->ring + (p >> 2);
+    uint32_t crc = r->seal_crc;
+    for (uint32_t i = 0; i < n; ++i) crc = crc_word(r->crc_table, crc, w[i]);
+    r->seal_crc = crc;
+    r->seal_crc_wp = p + 4u * n;
+    if (r->seal_crc_wp == r->seal_end) {
+        const uint32_t blk = r->seal_blk;
+        block_seal(r, blk, r->seal_end, HF_REC_DATA, RW(r, blk + 4u), RW(r, blk + 8u) & 0xFFFFu, crc);
+        r->seal_pending = false;
+    }
+}
+
+/* Close the open data block: pad, digest, a provisional header (the block's size is readable by
+ * the ring and the dump at once); the CRC's rest and the final header wait for seal_step. */
 static void close_data_block(hf_recorder_t *r) {
+    if (r->seal_pending) seal_step(r, 0xFFFFFFFFu); /* never two at once */
     uint8_t *p = (uint8_t *)r->ring + r->wp;
     while (r->wp & 3u) { /* pad the last word */
         *p++ = 0u;
@@ -379,8 +403,17 @@ static void close_data_block(hf_recorder_t *r) {
     }
     RW(r, r->wp) = r->cfg.digest ? r->digest_h : 0u;
     r->wp += 4u;
-    crc_catch_up(r, 0xFFFFFFFFu);
-    block_seal(r, r->blk, r->wp, HF_REC_DATA, r->seq, r->n_ticks, r->crc);
+    const uint32_t blk = r->blk;
+    RW(r, blk) = header_w0(HF_REC_DATA);
+    RW(r, blk + 4u) = r->seq;
+    RW(r, blk + 8u) = (r->n_ticks & 0xFFFFu) | ((r->wp - (blk + REC_HDR)) << 16);
+    RW(r, r->wp) = 0u;
+    r->seal_blk = blk;
+    r->seal_end = r->wp;
+    r->seal_crc_wp = r->crc_wp;
+    r->seal_crc = r->crc;
+    r->seal_pending = true;
+    r->seal_deferred = 0u;
     r->head = r->wp + 4u;
     r->nblocks++;
     r->seq++;
@@ -758,9 +791,21 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
             r->close_deferred++;
         }
     }
-    /* a snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
-     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick) */
-    if (r->snap_pending) {
+    /* a closed block's seal (the rest of its CRC, 8 words a tick, and its header), then a
+     * snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
+     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick);
+     * one of the two a tick */
+    bool sealed_now = false;
+    if (r->seal_pending && !block_work) {
+        if (!busy || (r->seal_deferred >= REC_DEFER_MAX && !flow_step) || r->seal_deferred >= 2u * REC_DEFER_MAX) {
+            seal_step(r, REC_SEAL_WORDS);
+            r->seal_deferred = 0u;
+            sealed_now = true;
+        } else {
+            r->seal_deferred++;
+        }
+    }
+    if (r->snap_pending && !sealed_now) {
         if ((!busy && !block_work) || (r->snap_deferred >= REC_DEFER_MAX && !flow_step) ||
             r->snap_deferred >= 2u * REC_DEFER_MAX) {
             snapshot_crc_step(r, r->cfg.snapshot_chunk);
@@ -785,6 +830,7 @@ void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
 void hf_recorder_finish(hf_recorder_t *r) {
     if (!r->ok) return;
     if (r->open && r->n_ticks > 0u) close_data_block(r);
+    if (r->seal_pending) seal_step(r, 0xFFFFFFFFu);
     if (r->snap_pending) snapshot_crc_step(r, 0xFFFFFFFFu);
 }
 
