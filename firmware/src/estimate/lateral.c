@@ -101,15 +101,21 @@ void hf_lateral_predict(hf_lateral_t *s, float dt, float ax, float ay) {
  * can exceed any gate. Neither path counts towards the gate's lock-out run. */
 static bool update_bounded(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_vec3_t bx, hf_vec3_t by,
                            float vz) {
+    /* the filter's state in locals for the two scalar updates (the stores through s would make
+     * the compiler reload them after every store; the same operations in the same order) */
     const float r = m->sigma_ms * m->sigma_ms;
-    bool used = false;
+    const bool bias = has_bias(s);
+    const float gate = s->p.gate_sigma, gate2 = gate * gate;
+    float v0 = s->v_ms[0], v1 = s->v_ms[1];
+    float p00 = s->P[0][0], p01 = s->P[0][1], p10 = s->P[1][0], p11 = s->P[1][1];
+    bool used = false, changed = false;
     for (int i = 0; i < 2; ++i) {
         const hf_vec3_t b = i == 0 ? bx : by;
         const float h0 = b.x, h1 = b.y;
-        const float nu = m->v_body_ms[i] - (h0 * s->v_ms[0] + h1 * s->v_ms[1] + b.z * vz);
+        const float nu = m->v_body_ms[i] - (h0 * v0 + h1 * v1 + b.z * vz);
         s->last_innovation_ms[i] = nu;
-        const float ph0 = s->P[0][0] * h0 + s->P[0][1] * h1; /* P h^T */
-        const float ph1 = s->P[1][0] * h0 + s->P[1][1] * h1;
+        const float ph0 = p00 * h0 + p01 * h1; /* P h^T */
+        const float ph1 = p10 * h0 + p11 * h1;
         const float S = h0 * ph0 + h1 * ph1 + r;
         if (!(S > 0.0f)) continue;
         if ((m->bound_axes >> i) & 1u) {
@@ -118,11 +124,11 @@ static bool update_bounded(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_v
                 used = true;
                 continue;
             }
-        } else if (s->p.gate_sigma > 0.0f && nu * nu > s->p.gate_sigma * s->p.gate_sigma * S) {
+        } else if (gate > 0.0f && nu * nu > gate2 * S) {
             continue;
         }
         const float k0 = ph0 / S, k1 = ph1 / S;
-        if (has_bias(s)) {
+        if (bias) {
             const float bh0 = s->Pvb[0][0] * h0 + s->Pvb[1][0] * h1; /* Pvb^T h^T */
             const float bh1 = s->Pvb[0][1] * h0 + s->Pvb[1][1] * h1;
             const float kb0 = bh0 / S, kb1 = bh1 / S;
@@ -138,18 +144,27 @@ static bool update_bounded(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_v
             s->Pbb[0][1] = b01;
             s->Pbb[1][0] = b01;
         }
-        s->v_ms[0] += k0 * nu;
-        s->v_ms[1] += k1 * nu;
-        float n00 = s->P[0][0] - k0 * ph0;
-        float n01 = s->P[0][1] - k0 * ph1;
-        float n11 = s->P[1][1] - k1 * ph1;
+        v0 += k0 * nu;
+        v1 += k1 * nu;
+        float n00 = p00 - k0 * ph0;
+        float n01 = p01 - k0 * ph1;
+        float n11 = p11 - k1 * ph1;
         if (n00 < 1e-10f) n00 = 1e-10f;
         if (n11 < 1e-10f) n11 = 1e-10f;
-        s->P[0][0] = n00;
-        s->P[0][1] = n01;
-        s->P[1][0] = n01;
-        s->P[1][1] = n11;
+        p00 = n00;
+        p01 = n01;
+        p10 = n01;
+        p11 = n11;
         used = true;
+        changed = true;
+    }
+    if (changed) {
+        s->v_ms[0] = v0;
+        s->v_ms[1] = v1;
+        s->P[0][0] = p00;
+        s->P[0][1] = p01;
+        s->P[1][0] = p10;
+        s->P[1][1] = p11;
     }
     if (!used) {
         s->rejected++;
