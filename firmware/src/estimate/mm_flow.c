@@ -2,6 +2,8 @@
  * (equations in mm_flow.h). */
 #include "hoverfly/mm_flow.h"
 
+#include "mm_flow_measure.h"
+
 #include <string.h>
 
 HF_COLD void hf_gyro_history_init(hf_gyro_history_t *h) { memset(h, 0, sizeof(*h)); }
@@ -78,63 +80,7 @@ hf_flow_measurement_t hf_flow_measure(const hf_flow_params_t *p, const hf_flow_t
         hf_flow_trig_init(&own, p);
         trig = &own;
     }
-    static const hf_flow_measurement_t zero; /* a struct copy, not a memset call */
-    hf_flow_measurement_t m = zero;
-    m.sigma_ms = 1.0f;
-    if (!(window_s > 1e-4f) || window_s > p->max_window_s) {
-        m.status = HF_FLOW_REJECT_WINDOW;
-        return m;
-    }
-    if (!(hf_fin_d(z_m) + hf_q_fin_d(q) + hf_v3_fin_d(w_window_rad) + hf_v3_fin_d(w_now) == 0.0f)) { /* all finite */
-        m.status = HF_FLOW_REJECT_VALUE;
-        return m;
-    }
-    /* raw sensor axes -> body axes, counts -> rad (the one place the mirror/sign is fixed) */
-    float cx = (float)dx, cy = (float)dy;
-    if (cal->flow_swap_xy > 0.5f) {
-        float t = cx;
-        cx = cy;
-        cy = t;
-    }
-    float inv_T = 1.0f / window_s;
-    m.rate_rads[0] = cal->flow_sign_x * cal->flow_rad_per_count * cx * inv_T;
-    m.rate_rads[1] = cal->flow_sign_y * cal->flow_rad_per_count * cy * inv_T;
-    hf_vec3_t w = p->use_window > 0.5f ? hf_v3_scale(w_window_rad, inv_T) : w_now;
-    m.derot_rads[0] = w.x;
-    m.derot_rads[1] = w.y;
-
-    if ((float)squal < p->min_squal) {
-        m.status = HF_FLOW_REJECT_QUALITY;
-        return m;
-    }
-    float ar0 = fabsf(m.rate_rads[0]), ar1 = fabsf(m.rate_rads[1]);
-    if (p->sat_frac > 0.0f) {
-        /* a clamped axis reads low: keep it as a lower bound instead of a measurement */
-        float lim = p->sat_frac * p->max_rate_rads;
-        m.bound_axes = (uint8_t)((ar0 >= lim ? 1u : 0u) | (ar1 >= lim ? 2u : 0u));
-    } else if (ar0 > p->max_rate_rads || ar1 > p->max_rate_rads) {
-        m.status = HF_FLOW_REJECT_SATURATED;
-        return m;
-    }
-    hf_vec3_t bz = hf_q_body_z_in_world(q);
-    float r33 = bz.z;
-    if (r33 < trig->cos_max_tilt || !(r33 > 0.1f)) {
-        m.status = HF_FLOW_REJECT_TILT;
-        return m;
-    }
-    hf_vec3_t r = hf_v3(p->lever_m[0], p->lever_m[1], p->lever_m[2]);
-    float h_cam = z_m + hf_q_rotate(q, r).z;
-    if (h_cam < p->min_height_m || h_cam > p->max_height_m || !(h_cam > 1e-3f)) {
-        m.status = HF_FLOW_REJECT_HEIGHT;
-        return m;
-    }
-    float D = h_cam / r33;
-    hf_vec3_t wr = p->use_lever_arm > 0.5f ? hf_v3_cross(w, r) : hf_v3(0.0f, 0.0f, 0.0f);
-    m.v_body_ms[0] = D * (m.rate_rads[0] + w.y) - wr.x;
-    m.v_body_ms[1] = D * (m.rate_rads[1] - w.x) - wr.y;
-    /* quantisation: one count over the window, uniform -> scale/sqrt(12); plus texture noise */
-    float q_rads = cal->flow_rad_per_count * inv_T * 0.288675f;
-    m.sigma_ms = D * (p->noise_rads + q_rads);
-    m.status = HF_FLOW_OK;
+    hf_flow_measurement_t m;
+    hf_flow_measure_into(&m, p, trig, cal, dx, dy, squal, window_s, &w_window_rad, &w_now, z_m, &q);
     return m;
 }
