@@ -769,8 +769,9 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     const uint32_t new_bytes = (uint32_t)(p - p0);
     r->wp += new_bytes;
     /* this tick's words and some of the lag; none on a flow frame's step (the flight's heaviest
-     * ticks): the next ticks catch up (REC_CRC_WORDS more than their own each) */
-    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+     * ticks) nor on a tick whose own coding was long (a command change, events, raw samples: up
+     * to REC_TICK_MAX bytes): the next ticks catch up (REC_CRC_WORDS more than their own each) */
+    if (!flow_step && !(flags & (F_IMU_RAW | F_CMD | F_EVENT))) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
 
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
 
