@@ -116,6 +116,78 @@ static void test_gyro_history_integral(void) {
     CHECK_NEAR(i.x, 0.004, 1e-7);
 }
 
+/* The gyro-history integral as it was before the latency's newest samples were skipped without
+ * the overlap (the walk over every sample from the newest): the reference it must equal. */
+static float ref_overlap(float a0, float a1, float b0, float b1) {
+    float lo = a0 > b0 ? a0 : b0;
+    float hi = a1 < b1 ? a1 : b1;
+    return hi > lo ? hi - lo : 0.0f;
+}
+
+static hf_vec3_t ref_integrate(const hf_gyro_history_t *h, uint32_t t_start_us, uint32_t t_end_us) {
+    hf_vec3_t sum = hf_v3(0.0f, 0.0f, 0.0f);
+    if (h->count == 0) return sum;
+    float w0 = (float)(int32_t)(t_start_us - t_end_us) * 1e-6f, w1 = 0.0f;
+    if (!(w0 < w1)) return sum;
+    uint32_t i = h->head;
+    float e = (float)(int32_t)(h->t_us[i] - t_end_us) * 1e-6f, s;
+    const float newest_end = e;
+    for (uint32_t k = 1;; ++k) {
+        s = e - h->dt_s[i];
+        float o = ref_overlap(s, e, w0, w1);
+        if (o > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[i], o));
+        if (s <= w0 || k >= h->count) break;
+        i = i > 0u ? i - 1u : HF_GYRO_HISTORY - 1u;
+        e = (float)(int32_t)(h->t_us[i] - t_end_us) * 1e-6f;
+    }
+    const float oldest_start = s;
+    uint32_t oldest = (h->head + HF_GYRO_HISTORY - (h->count - 1u)) % HF_GYRO_HISTORY;
+    float after = ref_overlap(newest_end, 1e9f, w0, w1);
+    if (after > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[h->head], after));
+    if (oldest_start > w0) {
+        float before = ref_overlap(-1e9f, oldest_start, w0, w1);
+        if (before > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[oldest], before));
+    }
+    return sum;
+}
+
+static uint32_t lcg(uint32_t *x) { return *x = *x * 1664525u + 1013904223u; }
+
+static bool same_bits(float a, float b) {
+    uint32_t ua, ub;
+    memcpy(&ua, &a, 4);
+    memcpy(&ub, &b, 4);
+    return ua == ub;
+}
+
+/* Bound: exact equality (bit patterns, zeros' signs included) with the reference on 20,000
+ * windows: the skip only leaves out samples whose overlap is exactly 0 (they start at or after
+ * the window's end), so every sum has the same terms in the same order. Jittered tick times,
+ * part-filled and wrapped rings, windows after the newest sample, before the oldest, around 2^32. */
+static void test_gyro_history_integral_matches_reference(void) {
+    uint32_t x = 12345u, mismatches = 0u;
+    for (int run = 0; run < 200; ++run) {
+        hf_gyro_history_t h;
+        hf_gyro_history_init(&h);
+        uint32_t t = 0xFFF00000u + (lcg(&x) >> 8);
+        const uint32_t n = 1u + (lcg(&x) >> 8) % 70u; /* < and > HF_GYRO_HISTORY */
+        for (uint32_t k = 0; k < n; ++k) {
+            const uint32_t dt_us = 2070u + (lcg(&x) >> 8) % 30u;
+            t += dt_us;
+            const float r0 = (float)((int32_t)(lcg(&x) >> 16) - 32768) * 1e-3f;
+            hf_gyro_history_push(&h, t, (float)dt_us * 1e-6f, hf_v3(r0, -r0 * 0.5f, 0.25f));
+        }
+        for (int w = 0; w < 100; ++w) {
+            const uint32_t lat = (lcg(&x) >> 8) % 12000u, len = (lcg(&x) >> 8) % 30000u;
+            const uint32_t t_end = t + 3000u - lat - (w % 10 == 0 ? 120000u : 0u);
+            const hf_vec3_t a = hf_gyro_history_integrate(&h, t_end - len, t_end);
+            const hf_vec3_t b = ref_integrate(&h, t_end - len, t_end);
+            if (!same_bits(a.x, b.x) || !same_bits(a.y, b.y) || !same_bits(a.z, b.z)) mismatches++;
+        }
+    }
+    CHECK(mismatches == 0u);
+}
+
 static void test_flow_gates(void) {
     hf_flight_params_t fp;
     hf_flight_params_default(&fp, HF_STACK_HOVERFLY);
@@ -296,6 +368,7 @@ int main(void) {
     RUN_TEST(test_derotation_cancels_rotation);
     RUN_TEST(test_recovers_velocity_with_lever_arm);
     RUN_TEST(test_gyro_history_integral);
+    RUN_TEST(test_gyro_history_integral_matches_reference);
     RUN_TEST(test_flow_gates);
     RUN_TEST(test_lateral_filter_coast);
     return hf_test_finish();

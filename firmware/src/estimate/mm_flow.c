@@ -32,7 +32,14 @@ hf_vec3_t hf_gyro_history_integrate(const hf_gyro_history_t *h, uint32_t t_start
     uint32_t i = h->head;
     float e = (float)(int32_t)(h->t_us[i] - t_end_us) * 1e-6f, s;
     const float newest_end = e;
-    for (uint32_t k = 1;; ++k) {
+    uint32_t k = 1;
+    /* the samples that start at or after the window's end (the latency's newest ones) add
+     * nothing (s >= 0 = w1 and e >= s: overlap 0): skipped without the overlap */
+    for (s = e - h->dt_s[i]; s >= w1 && k < h->count; ++k, s = e - h->dt_s[i]) {
+        i = i > 0u ? i - 1u : HF_GYRO_HISTORY - 1u;
+        e = (float)(int32_t)(h->t_us[i] - t_end_us) * 1e-6f;
+    }
+    for (;; ++k) {
         s = e - h->dt_s[i];
         float o = overlap(s, e, w0, w1);
         if (o > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[i], o));
