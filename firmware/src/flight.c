@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "hoverfly/port.h" /* HF_STAGE(): stage-profiling marks, empty unless a port profiles */
+#include "estimate/lateral_update.h"   /* hf_lateral_update_inline, inlined in flow_update */
 #include "estimate/mm_flow_measure.h" /* hf_flow_measure_into, inlined in flow_update */
 
 /* nav_source 1 (external pose): the velocity is a finite difference of consecutive samples through
@@ -150,7 +151,7 @@ static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
     hf_flow_measure_into(&f->flow_meas, &p->flow, &f->flow_trig, &p->cal, f->pending_flow_dx, f->pending_flow_dy,
                          f->pending_flow_squal, f->pending_flow_window_s, &f->pending_flow_w_int, &f->att.rate_rads,
                          f->alt.z_m, &q_imu);
-    hf_lateral_update(&f->lat, &f->flow_meas, q_imu, f->alt.zdot_ms);
+    (void)hf_lateral_update_inline(&f->lat, &f->flow_meas, &q_imu, f->alt.zdot_ms);
 }
 
 /* one compare for all (hf_fin_d: 0 exactly when every value is finite) */
