@@ -19,7 +19,7 @@
     hoverfly estimate-attitude IN.npz OUT.npz           the C attitude filter over an IMU recording
     hoverfly validate broad DIR [--json]                BROAD trials: ours, the paper's, VQF, ahrs Mahony/Madgwick
     hoverfly validate tinysense DIR [--calibrate-on OTHER] [--json]   a Crazyflie flight: altitude, fwd velocity
-    hoverfly mission COURSE --planner operator|auto [--script FILE] [--runs N --seed S] [--plots DIR] [--json]
+    hoverfly mission COURSE --planner operator|auto [--script FILE] [--runs N --seed S] [--air still|draft] [--plots DIR] [--json]
                                                         an obstacle course to the sunflower (docs/missions.md)
     hoverfly teleop COURSE [--keys FILE]                fly the twin live from the keyboard
     hoverfly identify LOG [MOCAP] --robot R --out FITTED.toml   fit the twin to a flight log (docs/identify.md)

@@ -696,6 +696,8 @@ def _course_scene_file(course: CourseSpec) -> Tuple[str, Optional[str]]:
 
 # The missions' air: still (no arena draft), see fly_mission
 STILL_AIR: Mapping[str, Any] = {"gust_force_n": 0.0}
+# --air: still (the default) or the arena draft the description calibrates (aero.gust_force_n)
+AIRS: Mapping[str, Mapping[str, Any]] = {"still": STILL_AIR, "draft": {}}
 
 
 def fly_mission(course: Union[CourseSpec, str], planner: Planner, *, seed: int = 0,
@@ -846,6 +848,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--runs", type=int, default=None, help="fly N randomized courses, report the success rate")
     p.add_argument("--stack", choices=["paper", "hoverfly"], default="hoverfly")
+    p.add_argument("--air", choices=list(AIRS), default="still",
+                   help="still (default) or the arena draft calibrated on hover_5cm (docs/missions.md \"Air\")")
     p.add_argument("--plots", metavar="DIR", help="desired / estimated / measured figures (Fig. 9D/F)")
     p.add_argument("--json", action="store_true", help="print the result dict")
     p.set_defaults(func=from_args)
@@ -860,7 +864,8 @@ def from_args(args: Any) -> int:
 
     make = _planner_factory(args)
     if args.runs is not None:
-        summary = fly_batch(args.course, make, args.runs, args.seed, stack=args.stack)
+        summary = fly_batch(args.course, make, args.runs, args.seed, stack=args.stack,
+                            plant_overrides=AIRS[args.air])
         if args.json:
             json.dump(summary, sys.stdout, indent=2)
             sys.stdout.write("\n")
@@ -871,7 +876,7 @@ def from_args(args: Any) -> int:
               f"{'n/a' if e is None else f'{e:.2f}'}, failures {summary['failures'] or 'none'}, "
               f"{summary['wall_s_per_mission']:.1f} s wall per mission")
         return 0
-    r = fly_mission(args.course, make(), seed=args.seed, stack=args.stack)
+    r = fly_mission(args.course, make(), seed=args.seed, stack=args.stack, plant_overrides=AIRS[args.air])
     if args.plots:
         from .plots import plot_flight
 
