@@ -15,7 +15,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->search_speed_ms = 0.10f;       /* raster lines (15 cm/s measured worse: 94 % / 78 % vs 95 % / 81 %) */
     p->transit_speed_ms = 0.15f;      /* the commander's goto speed */
     p->climb_speed_ms = 0.10f;
-    p->search_clearance_m = 0.12f;    /* search lines 12 cm above the head's top: it fills the cone */
+    p->search_clearance_m = 0.08f;    /* 8 cm above the head top (was 12): in the draft nav errs less lower (course2 dev 13 -> 20 of 40) */
     p->search_sigmas = 2.0f;          /* +-10 cm for the 5 cm prior: the courses' uniform +-10 cm */
     p->search_min_half_m = 0.05f;
     p->line_spacing_radii = 1.6f;     /* every centre within 0.8 R of a line: chords >= 1.2 R */
