@@ -182,3 +182,30 @@ def test_m0_bit_exact_and_footprint(mission, tmp_path):
     sent = [c[0]["request"] for c in p.commands]
     assert list(host.head[:, 1]) == sent
     assert np.array_equal(host.head[:, 0], np.ones(len(sent), dtype=np.uint8))
+
+
+def test_air_option(monkeypatch):
+    """`hoverfly mission COURSE --air draft|still`: the default stays still air (mission.STILL_AIR,
+    the gust off), --air draft flies the description's own draft (plant_overrides {}: its
+    aero.gust_force_n 0.35 mN), and a bad value is refused. The bound is exact: which overrides
+    reach fly_mission is a mapping, not a measurement."""
+    from hoverfly import cli
+    from hoverfly import mission as m
+
+    seen = []
+
+    def fake(course, planner, **kw):
+        seen.append(kw.get("plant_overrides"))
+        raise SystemExit(0)  # the flight itself is not what is tested here
+
+    monkeypatch.setattr(m, "fly_mission", fake)
+    for argv, want in ((["mission", "course1", "--planner", "auto"], m.STILL_AIR),
+                       (["mission", "course1", "--planner", "auto", "--air", "draft"], {}),
+                       (["mission", "course1", "--planner", "auto", "--air", "still"], m.STILL_AIR)):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+        assert seen[-1] == want, (argv, seen[-1])
+    assert m.AIRS["still"]["gust_force_n"] == 0.0 and "gust_force_n" not in m.AIRS["draft"]
+    with pytest.raises(SystemExit) as e:
+        cli.build_parser().parse_args(["mission", "course1", "--air", "windy"])
+    assert e.value.code != 0
