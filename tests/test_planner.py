@@ -162,7 +162,7 @@ def test_m0_bit_exact_and_footprint(mission, tmp_path):
     """The planner cross-built for ARMv6-M (soft float) on QEMU's microbit, on this mission's
     observation stream: every command and state word bit-identical to the host build of the same
     harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (696 + 828
-    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~52 000
+    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~53 600
     today: 2 ms at 48 MHz, 0.4 % of the core at 2 Hz); stack under 1.5 KB."""
     p, _r = mission
     b = planner_m0.build()
