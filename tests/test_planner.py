@@ -77,7 +77,7 @@ def test_randomized_batch():
     """A small randomized batch per course (flower +-10 cm from the prior, layout and sensor
     seeds; hoverfly.mission.fly_batch, seeds 0..3 / 0..2 of seed 5). Bound: at least 3 of 4 and
     2 of 3 land on the head and still, and the landed runs' error RMS is under 2.5 cm. The
-    100-run rates are 99 % (course1) and 99 % (course2) with 1.17 / 1.09 cm RMS
+    100-run rates (still air) are 96 % (course1) and 98 % (course2) with 1.37 / 1.05 cm RMS
     (docs/planner.md), so a batch this small succeeds mostly, but not always: the runs are
     deterministic (seeded), so this is no coin toss, and a regression that halves the rate or
     doubles the error fails it."""
@@ -162,7 +162,7 @@ def test_m0_bit_exact_and_footprint(mission, tmp_path):
     """The planner cross-built for ARMv6-M (soft float) on QEMU's microbit, on this mission's
     observation stream: every command and state word bit-identical to the host build of the same
     harness. Footprint bounds: the planner's state + input in under 2 KB of static RAM (696 + 828
-    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~52 000
+    B today; the M0+ core shares 16-32 KB); the worst update under 100 000 instructions (~53 600
     today: 2 ms at 48 MHz, 0.4 % of the core at 2 Hz); stack under 1.5 KB."""
     p, _r = mission
     b = planner_m0.build()
@@ -182,3 +182,30 @@ def test_m0_bit_exact_and_footprint(mission, tmp_path):
     sent = [c[0]["request"] for c in p.commands]
     assert list(host.head[:, 1]) == sent
     assert np.array_equal(host.head[:, 0], np.ones(len(sent), dtype=np.uint8))
+
+
+def test_air_option(monkeypatch):
+    """`hoverfly mission COURSE --air draft|still`: the default stays still air (mission.STILL_AIR,
+    the gust off), --air draft flies the description's own draft (plant_overrides {}: its
+    aero.gust_force_n 0.35 mN), and a bad value is refused. The bound is exact: which overrides
+    reach fly_mission is a mapping, not a measurement."""
+    from hoverfly import cli
+    from hoverfly import mission as m
+
+    seen = []
+
+    def fake(course, planner, **kw):
+        seen.append(kw.get("plant_overrides"))
+        raise SystemExit(0)  # the flight itself is not what is tested here
+
+    monkeypatch.setattr(m, "fly_mission", fake)
+    for argv, want in ((["mission", "course1", "--planner", "auto"], m.STILL_AIR),
+                       (["mission", "course1", "--planner", "auto", "--air", "draft"], {}),
+                       (["mission", "course1", "--planner", "auto", "--air", "still"], m.STILL_AIR)):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+        assert seen[-1] == want, (argv, seen[-1])
+    assert m.AIRS["still"]["gust_force_n"] == 0.0 and "gust_force_n" not in m.AIRS["draft"]
+    with pytest.raises(SystemExit) as e:
+        cli.build_parser().parse_args(["mission", "course1", "--air", "windy"])
+    assert e.value.code != 0
