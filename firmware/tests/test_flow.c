@@ -160,15 +160,20 @@ static bool same_bits(float a, float b) {
     return ua == ub;
 }
 
-/* Bound: exact equality (bit patterns, zeros' signs included) with the reference on 20,000
- * windows: the skip only leaves out samples whose overlap is exactly 0 (they start at or after
- * the window's end), so every sum has the same terms in the same order. Jittered tick times,
- * part-filled and wrapped rings, windows after the newest sample, before the oldest, around 2^32. */
+/* Bound: |integrate - reference| <= 2^-16 * (the same window's integral of |rate|) + 1e-12 rad per
+ * axis on 20,000 windows. A sample wholly inside the window now adds its increment rate * dt_s
+ * stored at push, where the reference scales the rate by the overlap e - s; the two lengths differ
+ * only by the rounding of e and s (times up to ~0.16 s: ulp 1.5e-8 s against dt >= 2.07e-3 s, a
+ * relative 7.2e-6 < 2^-17), plus the sums' own rounding (<= 15 adds of 2^-24 each): 2^-16 holds
+ * both with margin, while a sample counted twice or left out (a relative error ~ dt / window,
+ * >= 2070/30000 of the |rate| integral) fails it. Jittered tick times, part-filled and wrapped
+ * rings, windows after the newest sample, before the oldest, around 2^32. */
 static void test_gyro_history_integral_matches_reference(void) {
-    uint32_t x = 12345u, mismatches = 0u;
+    uint32_t x = 12345u, outside = 0u, differ = 0u;
     for (int run = 0; run < 200; ++run) {
-        hf_gyro_history_t h;
+        hf_gyro_history_t h, habs;
         hf_gyro_history_init(&h);
+        hf_gyro_history_init(&habs);
         uint32_t t = 0xFFF00000u + (lcg(&x) >> 8);
         const uint32_t n = 1u + (lcg(&x) >> 8) % 70u; /* < and > HF_GYRO_HISTORY */
         for (uint32_t k = 0; k < n; ++k) {
@@ -176,16 +181,22 @@ static void test_gyro_history_integral_matches_reference(void) {
             t += dt_us;
             const float r0 = (float)((int32_t)(lcg(&x) >> 16) - 32768) * 1e-3f;
             hf_gyro_history_push(&h, t, (float)dt_us * 1e-6f, hf_v3(r0, -r0 * 0.5f, 0.25f));
+            hf_gyro_history_push(&habs, t, (float)dt_us * 1e-6f, hf_v3(fabsf(r0), fabsf(r0) * 0.5f, 0.25f));
         }
         for (int w = 0; w < 100; ++w) {
             const uint32_t lat = (lcg(&x) >> 8) % 12000u, len = (lcg(&x) >> 8) % 30000u;
             const uint32_t t_end = t + 3000u - lat - (w % 10 == 0 ? 120000u : 0u);
             const hf_vec3_t a = hf_gyro_history_integrate(&h, t_end - len, t_end);
             const hf_vec3_t b = ref_integrate(&h, t_end - len, t_end);
-            if (!same_bits(a.x, b.x) || !same_bits(a.y, b.y) || !same_bits(a.z, b.z)) mismatches++;
+            const hf_vec3_t m = ref_integrate(&habs, t_end - len, t_end);
+            const float tol = 1.0f / 65536.0f;
+            if (fabsf(a.x - b.x) > tol * m.x + 1e-12f || fabsf(a.y - b.y) > tol * m.y + 1e-12f ||
+                fabsf(a.z - b.z) > tol * m.z + 1e-12f) outside++;
+            if (!same_bits(a.x, b.x) || !same_bits(a.y, b.y) || !same_bits(a.z, b.z)) differ++;
         }
     }
-    CHECK(mismatches == 0u);
+    CHECK(outside == 0u);
+    CHECK(differ > 0u); /* the increments path is the one taken (it rounds differently) */
 }
 
 static void test_flow_gates(void) {

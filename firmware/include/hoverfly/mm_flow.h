@@ -46,6 +46,8 @@ typedef struct {
     uint32_t t_us[HF_GYRO_HISTORY];   /* end of the interval the sample covers */
     float dt_s[HF_GYRO_HISTORY];      /* length of that interval */
     hf_vec3_t rate[HF_GYRO_HISTORY];
+    hf_vec3_t angle_rad[HF_GYRO_HISTORY]; /* rate * dt_s, computed once at push: a window adds
+                                           * its full samples' increments without scaling */
     uint32_t head;                    /* index of the newest sample */
     uint32_t count;
 } hf_gyro_history_t;
@@ -53,7 +55,8 @@ typedef struct {
 void hf_gyro_history_init(hf_gyro_history_t *h);
 void hf_gyro_history_push(hf_gyro_history_t *h, uint32_t t_us, float dt_s, hf_vec3_t rate_rads);
 /* Integral of the body rate over [t_start, t_end] (rad), piecewise constant per sample;
- * outside the stored span the nearest sample's rate is extended. */
+ * outside the stored span the nearest sample's rate is extended. A sample wholly inside the
+ * window adds its stored increment (rate * dt_s); only the partly covered ones are scaled. */
 hf_vec3_t hf_gyro_history_integrate(const hf_gyro_history_t *h, uint32_t t_start_us,
                                     uint32_t t_end_us);
 

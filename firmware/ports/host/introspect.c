@@ -278,6 +278,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)                                       \
     /* gyro history */                                                                             \
     X(T, U32A, gyro_hist.t_us) X(T, FA, gyro_hist.dt_s) X(T, V3A, gyro_hist.rate)                  \
+    X(T, V3A, gyro_hist.angle_rad)                                                                 \
     X(T, U32, gyro_hist.head) X(T, U32, gyro_hist.count)                                           \
     X(T, SKIP, params)
 HF_TABLE(hf_flight_t, HF_STATE_LIST, k_state)

@@ -13,6 +13,7 @@ void hf_gyro_history_push(hf_gyro_history_t *h, uint32_t t_us, float dt_s, hf_ve
     h->t_us[h->head] = t_us;
     h->dt_s[h->head] = dt_s;
     h->rate[h->head] = rate;
+    h->angle_rad[h->head] = hf_v3_scale(rate, dt_s);
     if (h->count < HF_GYRO_HISTORY) h->count++;
 }
 
@@ -41,8 +42,12 @@ hf_vec3_t hf_gyro_history_integrate(const hf_gyro_history_t *h, uint32_t t_start
     }
     for (;; ++k) {
         s = e - h->dt_s[i];
-        float o = overlap(s, e, w0, w1);
-        if (o > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[i], o));
+        if (s >= w0 && e <= w1) {
+            sum = hf_v3_add(sum, h->angle_rad[i]); /* wholly inside: its increment */
+        } else {
+            float o = overlap(s, e, w0, w1);
+            if (o > 0.0f) sum = hf_v3_add(sum, hf_v3_scale(h->rate[i], o));
+        }
         if (s <= w0 || k >= h->count) break; /* older samples lie before the window */
         i = i > 0u ? i - 1u : HF_GYRO_HISTORY - 1u;
         e = (float)(int32_t)(h->t_us[i] - t_end_us) * 1e-6f;

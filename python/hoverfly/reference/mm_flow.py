@@ -30,6 +30,7 @@ class GyroHistory:
     t_us: list = field(default_factory=lambda: [0] * GYRO_HISTORY)
     dt_s: list = field(default_factory=lambda: [0.0] * GYRO_HISTORY)
     rate: list = field(default_factory=lambda: [m.ZERO3] * GYRO_HISTORY)
+    angle_rad: list = field(default_factory=lambda: [m.ZERO3] * GYRO_HISTORY)  # rate * dt_s at push
     head: int = 0   # index of the newest sample
     count: int = 0
 
@@ -38,6 +39,7 @@ class GyroHistory:
         self.t_us[self.head] = m.u32(t_us)
         self.dt_s[self.head] = dt_s
         self.rate[self.head] = tuple(rate_rads)
+        self.angle_rad[self.head] = m.v3_scale(self.rate[self.head], dt_s)
         if self.count < GYRO_HISTORY:
             self.count += 1
 
@@ -59,9 +61,12 @@ class GyroHistory:
             if k == 0:
                 newest_end = e
             oldest_start = s
-            o = _overlap(s, e, w0, w1)
-            if o > 0.0:
-                total = m.v3_add(total, m.v3_scale(self.rate[i], o))
+            if s >= w0 and e <= w1:
+                total = m.v3_add(total, self.angle_rad[i])  # wholly inside: its increment
+            else:
+                o = _overlap(s, e, w0, w1)
+                if o > 0.0:
+                    total = m.v3_add(total, m.v3_scale(self.rate[i], o))
             if s <= w0:
                 break  # older samples lie before the window
         newest = self.head
