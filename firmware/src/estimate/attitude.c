@@ -144,19 +144,27 @@ bool hf_attitude_update(hf_attitude_t *s, uint32_t t_us, hf_vec3_t gyro, hf_vec3
         float g_rest = lpf_gain(p->rest_lpf_hz, dt);
         s->gyro_lp_rads = hf_v3_add(s->gyro_lp_rads, hf_v3_scale(hf_v3_sub(gyro, s->gyro_lp_rads), g_rest));
         s->acc_lp_ms2 = hf_v3_add(s->acc_lp_ms2, hf_v3_scale(hf_v3_sub(acc, s->acc_lp_ms2), g_rest));
-        hf_vec3_t dg = hf_v3_sub(gyro, s->gyro_lp_rads);
-        hf_vec3_t da = hf_v3_sub(acc, s->acc_lp_ms2);
-        float dg2 = hf_v3_dot(dg, dg), da2 = hf_v3_dot(da, da);
-        if (!hf_isfinitef(dg2 + da2)) { /* a corrupted low-pass restarts from this sample */
-            s->gyro_lp_rads = gyro;
-            s->acc_lp_ms2 = acc;
-            dg2 = 0.0f;
-            da2 = 0.0f;
+        if (flying) {
+            /* never at rest with the drive on (still needs !flying): the deviations are not
+             * needed, and a corrupted low-pass is restarted on the first sample with the drive
+             * off, where it is next used */
             s->rest_s = 0.0f;
+            s->at_rest = false;
+        } else {
+            hf_vec3_t dg = hf_v3_sub(gyro, s->gyro_lp_rads);
+            hf_vec3_t da = hf_v3_sub(acc, s->acc_lp_ms2);
+            float dg2 = hf_v3_dot(dg, dg), da2 = hf_v3_dot(da, da);
+            if (!hf_isfinitef(dg2 + da2)) { /* a corrupted low-pass restarts from this sample */
+                s->gyro_lp_rads = gyro;
+                s->acc_lp_ms2 = acc;
+                dg2 = 0.0f;
+                da2 = 0.0f;
+                s->rest_s = 0.0f;
+            }
+            bool still = dg2 < p->rest_gyro_rads * p->rest_gyro_rads && da2 < p->rest_acc_ms2 * p->rest_acc_ms2;
+            s->rest_s = still ? s->rest_s + dt : 0.0f;
+            s->at_rest = still && s->rest_s >= p->rest_min_s;
         }
-        bool still = dg2 < p->rest_gyro_rads * p->rest_gyro_rads && da2 < p->rest_acc_ms2 * p->rest_acc_ms2 && !flying;
-        s->rest_s = still ? s->rest_s + dt : 0.0f;
-        s->at_rest = still && s->rest_s >= p->rest_min_s;
         if (s->at_rest) {
             /* the bias this sample shows, w_m - b_prior - b_int = b_rest + rate (not flying), if it
              * is inside the bias limit (a turntable at a steady rate is still but not at rest):

@@ -144,18 +144,23 @@ class Attitude:
             g_rest = lpf_gain(p.rest_lpf_hz, dt)
             self.gyro_lp_rads = m.v3_add(self.gyro_lp_rads, m.v3_scale(m.v3_sub(gyro, self.gyro_lp_rads), g_rest))
             self.acc_lp_ms2 = m.v3_add(self.acc_lp_ms2, m.v3_scale(m.v3_sub(acc, self.acc_lp_ms2), g_rest))
-            dg = m.v3_sub(gyro, self.gyro_lp_rads)
-            da = m.v3_sub(acc, self.acc_lp_ms2)
-            dg2, da2 = m.v3_dot(dg, dg), m.v3_dot(da, da)
-            if not m.isfinite(dg2 + da2):  # a corrupted low-pass restarts from this sample
-                self.gyro_lp_rads = tuple(gyro)
-                self.acc_lp_ms2 = tuple(acc)
-                dg2 = da2 = 0.0
+            if flying:
+                # never at rest with the drive on: the deviations are skipped; a corrupted
+                # low-pass restarts on the first sample with the drive off, where it is used
                 self.rest_s = 0.0
-            still = (dg2 < p.rest_gyro_rads * p.rest_gyro_rads and da2 < p.rest_acc_ms2 * p.rest_acc_ms2
-                     and not flying)
-            self.rest_s = self.rest_s + dt if still else 0.0
-            self.at_rest = still and self.rest_s >= p.rest_min_s
+                self.at_rest = False
+            else:
+                dg = m.v3_sub(gyro, self.gyro_lp_rads)
+                da = m.v3_sub(acc, self.acc_lp_ms2)
+                dg2, da2 = m.v3_dot(dg, dg), m.v3_dot(da, da)
+                if not m.isfinite(dg2 + da2):  # a corrupted low-pass restarts from this sample
+                    self.gyro_lp_rads = tuple(gyro)
+                    self.acc_lp_ms2 = tuple(acc)
+                    dg2 = da2 = 0.0
+                    self.rest_s = 0.0
+                still = dg2 < p.rest_gyro_rads * p.rest_gyro_rads and da2 < p.rest_acc_ms2 * p.rest_acc_ms2
+                self.rest_s = self.rest_s + dt if still else 0.0
+                self.at_rest = still and self.rest_s >= p.rest_min_s
             if self.at_rest:
                 # the bias this sample shows (b_rest + rate), learned if inside the bias limit
                 target = m.v3_add(self.bias_rest_rads, rate)
