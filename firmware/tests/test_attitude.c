@@ -181,6 +181,37 @@ static void test_nonfinite_sample_recovery(void) {
     CHECK_NEAR(pch, -0.1, 1e-5);
 }
 
+/* hoverfly: a corrupted rest-detector low-pass (a bit flip) while flying never reaches the
+ * attitude (q and the rate stay finite, no rest is declared: with the drive on the deviations
+ * are not computed), and the first sample with the drive off restarts it from that sample
+ * (exactly the sample: the bound is equality), then the bench detects rest again after the
+ * 1.5 s hold (bound: at_rest within 2 s, i.e. the hold plus margin, and not before 1.5 s). */
+static void test_rest_lowpass_corrupted_in_flight(void) {
+    hf_flight_params_t fp;
+    hf_flight_params_default(&fp, HF_STACK_HOVERFLY);
+    hf_attitude_t s;
+    hf_attitude_init(&s, &fp.attitude, hf_v3(0, 0, 0));
+    uint32_t t = 0;
+    for (int k = 0; k < 480; ++k, t += DT_US) hf_attitude_update(&s, t, hf_v3(0, 0, 0), hf_v3(0, 0, G), 9.8f);
+    s.gyro_lp_rads.y = NAN;
+    for (int k = 0; k < 480; ++k, t += DT_US) {
+        CHECK(hf_attitude_update(&s, t, hf_v3(0, 0, 0), hf_v3(0, 0, G), 9.8f));
+        CHECK(!s.at_rest);
+    }
+    CHECK(hf_q_isfinite(s.q));
+    CHECK(hf_v3_isfinite(s.rate_rads));
+    const hf_vec3_t g0 = hf_v3(0.001f, 0.0f, 0.0f);
+    CHECK(hf_attitude_update(&s, t, g0, hf_v3(0, 0, G), 0.0f));
+    t += DT_US;
+    CHECK(s.gyro_lp_rads.x == g0.x && s.gyro_lp_rads.y == 0.0f && s.gyro_lp_rads.z == 0.0f);
+    int rest_at = -1;
+    for (int k = 1; k <= 480 * 2 && rest_at < 0; ++k, t += DT_US) {
+        hf_attitude_update(&s, t, g0, hf_v3(0, 0, G), 0.0f);
+        if (s.at_rest) rest_at = k;
+    }
+    CHECK(rest_at >= 700 && rest_at <= 960); /* 1.5 s = 720 samples of 2.083 ms */
+}
+
 static void test_accel_gate(void) {
     /* shaken: |a| = 1.5 g is far from g -> the hoverfly gate gives zero weight, no correction */
     hf_flight_params_t fp;
@@ -220,6 +251,7 @@ int main(void) {
     RUN_TEST(test_integral_learns_unknown_bias);
     RUN_TEST(test_rest_learns_bias_drive_off);
     RUN_TEST(test_nonfinite_sample_recovery);
+    RUN_TEST(test_rest_lowpass_corrupted_in_flight);
     RUN_TEST(test_accel_gate);
     return hf_test_finish();
 }
