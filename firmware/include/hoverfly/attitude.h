@@ -35,7 +35,7 @@
  * still gravity, so the same filter holds on the robot.
  *
  * Rest detection and bias learning at rest (rest_bias_hz > 0; after VQF, Laidig & Seel 2023):
- *   w_lp, a_lp  low-passes (rest_lpf_hz) of the raw gyro and accelerometer
+ *   w_lp, a_lp  low-passes (rest_lpf_hz) of the raw gyro and accelerometer, drive off (held on)
  *   at rest     when |w_m - w_lp| < rest_gyro_rads and |a_m - a_lp| < rest_acc_ms2 have held
  *               for rest_min_s, and the drive is off (specific_thrust = 0)
  *   b_rest     <- b_rest + k w_hat,  k = min(1, 2 pi rest_bias_hz dt)   (a running mean of the

@@ -141,16 +141,17 @@ bool hf_attitude_update(hf_attitude_t *s, uint32_t t_us, hf_vec3_t gyro, hf_vec3
 
     if (p->rest_bias_hz > 0.0f) {
         /* rest detection on the raw samples; at rest (drive off) learn the bias directly */
-        float g_rest = lpf_gain(p->rest_lpf_hz, dt);
-        s->gyro_lp_rads = hf_v3_add(s->gyro_lp_rads, hf_v3_scale(hf_v3_sub(gyro, s->gyro_lp_rads), g_rest));
-        s->acc_lp_ms2 = hf_v3_add(s->acc_lp_ms2, hf_v3_scale(hf_v3_sub(acc, s->acc_lp_ms2), g_rest));
         if (flying) {
-            /* never at rest with the drive on (still needs !flying): the deviations are not
-             * needed, and a corrupted low-pass is restarted on the first sample with the drive
-             * off, where it is next used */
+            /* never at rest with the drive on (still needs !flying): the low-passes hold (they
+             * pick up again with the drive off, where the 1.5 s hold follows), the deviations
+             * are not needed, and a corrupted low-pass is restarted on the first sample with the
+             * drive off, where it is next used */
             s->rest_s = 0.0f;
             s->at_rest = false;
         } else {
+            float g_rest = lpf_gain(p->rest_lpf_hz, dt);
+            s->gyro_lp_rads = hf_v3_add(s->gyro_lp_rads, hf_v3_scale(hf_v3_sub(gyro, s->gyro_lp_rads), g_rest));
+            s->acc_lp_ms2 = hf_v3_add(s->acc_lp_ms2, hf_v3_scale(hf_v3_sub(acc, s->acc_lp_ms2), g_rest));
             hf_vec3_t dg = hf_v3_sub(gyro, s->gyro_lp_rads);
             hf_vec3_t da = hf_v3_sub(acc, s->acc_lp_ms2);
             float dg2 = hf_v3_dot(dg, dg), da2 = hf_v3_dot(da, da);

@@ -16,7 +16,8 @@ World-frame accelerometer filter (acc_world_lpf_hz > 0, after the start-up windo
     f  <- f + g (R(q) a' - f),          g = c dt / (1 + c dt),  c = 2 pi acc_world_lpf_hz
     e   = R(q)^T (f_y, -f_x, 0) / |f|,  w = 1 (the gates act during start-up only, which ends
                                         when the drive starts)
-Rest detection (rest_bias_hz > 0): low-passes w_lp, a_lp (rest_lpf_hz) of the raw samples; at rest
+Rest detection (rest_bias_hz > 0): low-passes w_lp, a_lp (rest_lpf_hz) of the raw samples with the
+drive off (held with it on); at rest
 when |w - w_lp| < rest_gyro_rads and |a - a_lp| < rest_acc_ms2 held for rest_min_s with the drive
 off; then b_rest <- b_rest + k w_hat, k = min(1, 2 pi rest_bias_hz dt), if |b_rest + w_hat| (the bias
 this sample shows) is inside bias_limit; the integral frozen; b_rest is subtracted only while the
@@ -141,15 +142,15 @@ class Attitude:
         self.rate_rads = rate
 
         if p.rest_bias_hz > 0.0:
-            g_rest = lpf_gain(p.rest_lpf_hz, dt)
-            self.gyro_lp_rads = m.v3_add(self.gyro_lp_rads, m.v3_scale(m.v3_sub(gyro, self.gyro_lp_rads), g_rest))
-            self.acc_lp_ms2 = m.v3_add(self.acc_lp_ms2, m.v3_scale(m.v3_sub(acc, self.acc_lp_ms2), g_rest))
             if flying:
-                # never at rest with the drive on: the deviations are skipped; a corrupted
-                # low-pass restarts on the first sample with the drive off, where it is used
+                # never at rest with the drive on: the low-passes hold, the deviations are
+                # skipped; a corrupted low-pass restarts on the first drive-off sample
                 self.rest_s = 0.0
                 self.at_rest = False
             else:
+                g_rest = lpf_gain(p.rest_lpf_hz, dt)
+                self.gyro_lp_rads = m.v3_add(self.gyro_lp_rads, m.v3_scale(m.v3_sub(gyro, self.gyro_lp_rads), g_rest))
+                self.acc_lp_ms2 = m.v3_add(self.acc_lp_ms2, m.v3_scale(m.v3_sub(acc, self.acc_lp_ms2), g_rest))
                 dg = m.v3_sub(gyro, self.gyro_lp_rads)
                 da = m.v3_sub(acc, self.acc_lp_ms2)
                 dg2, da2 = m.v3_dot(dg, dg), m.v3_dot(da, da)
