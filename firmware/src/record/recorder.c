@@ -561,9 +561,136 @@ static uint32_t digest_tick(uint32_t h, const hf_flight_t *f, const hf_output_t 
     return h;
 }
 
+/* The end of every tick: count it; a full block's close (now or on a later quiet tick), then a
+ * pending seal step or snapshot CRC chunk. block_work: a block was opened or closed on this tick. */
+static void tick_tail(hf_recorder_t *r, bool busy, bool flow_step, bool block_work) {
+    r->n_ticks++;
+    r->tick_index++;
+    uint32_t bytes = r->wp - (r->blk + REC_HDR);
+    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
+        /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
+         * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
+        if (!busy || (r->close_deferred >= REC_DEFER_MAX && !flow_step) ||
+            r->close_deferred >= 2u * REC_DEFER_MAX) {
+            const uint32_t seq = r->seq;
+            close_data_block(r);
+            if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */
+            r->close_deferred = 0u;
+            block_work = true;
+        } else {
+            r->close_deferred++;
+        }
+    }
+    /* a closed block's seal (the rest of its CRC, 8 words a tick, and its header), then a
+     * snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
+     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick);
+     * one of the two a tick */
+    bool sealed_now = false;
+    if (r->seal_pending && !block_work) {
+        if (!busy || (r->seal_deferred >= REC_DEFER_MAX && !flow_step) || r->seal_deferred >= 2u * REC_DEFER_MAX) {
+            seal_step(r, REC_SEAL_WORDS);
+            r->seal_deferred = 0u;
+            sealed_now = true;
+        } else {
+            r->seal_deferred++;
+        }
+    }
+    if (r->snap_pending && !sealed_now) {
+        if ((!busy && !block_work) || (r->snap_deferred >= REC_DEFER_MAX && !flow_step) ||
+            r->snap_deferred >= 2u * REC_DEFER_MAX) {
+            snapshot_crc_step(r, r->cfg.snapshot_chunk);
+            r->snap_deferred = 0u;
+        } else {
+            r->snap_deferred++;
+        }
+    }
+}
+
+/* The six IMU channels as counts (gyro x y z, acc x y z); bit c of the result: channel c is off
+ * the count grid (its float is stored instead). Shared by both paths below (out of line: once in
+ * flash). */
+__attribute__((noinline)) static uint32_t imu_counts(const hf_recorder_t *r, const hf_input_t *in,
+                                                     int32_t cnt[HF_REC_IMU_CH]) {
+    const float ig = r->inv_gyro_lsb, lg = r->cfg.gyro_lsb_rads, ia = r->inv_acc_lsb, la = r->cfg.acc_lsb_ms2;
+    uint32_t rawmask = 0u;
+#pragma GCC unroll 3
+    for (int c = 0; c < 3; ++c) {
+        if (!to_count(in->gyro_rads[c], ig, lg, &cnt[c])) rawmask |= 1u << c;
+        if (!to_count(in->acc_ms2[c], ia, la, &cnt[3 + c])) rawmask |= 8u << c;
+    }
+    return rawmask;
+}
+
+/* A sample whose six channels are all counts: the next block's predictor costing (one channel a
+ * sample, not on a flow frame's step: the flight's heaviest ticks), six residual bytes (ESC8 for a
+ * residual outside [-127, 127]), then each wide residual's count (2 bytes), and the predictors'
+ * state. Returns the next byte. */
+__attribute__((noinline)) static uint8_t *code_imu_counts(hf_recorder_t *r, uint8_t *p, const int32_t cnt[HF_REC_IMU_CH],
+                                                          bool flow_step, uint32_t *escapes) {
+    const uint32_t season = r->cfg.season;
+    const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
+    const bool warm = season > 0u && count >= season;
+    const uint32_t use_season = warm ? r->pred_mask : 0u;
+    if (warm && !flow_step) {
+        const uint32_t k = r->bs.cost_ch;
+        const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
+        r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
+        r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
+        r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
+    }
+    uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
+#pragma GCC unroll 6
+    for (int c = 0; c < HF_REC_IMU_CH; ++c) {
+        const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
+        const int32_t v = cnt[c] - pred;
+        const uint32_t w = (uint32_t)(v + 127) > 254u;
+        p[c] = w ? (uint8_t)ESC8 : (uint8_t)v;
+        wide |= w << c;
+        r->imu_last[c] = (int16_t)cnt[c];
+        r->hist[c][hpos] = (int16_t)cnt[c];
+    }
+    p += HF_REC_IMU_CH;
+    for (uint32_t m = wide; m; m &= m - 1u) {
+        put_u16(p, (uint32_t)cnt[__builtin_ctz(m)]);
+        p += 2;
+        ++*escapes;
+    }
+    r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
+    r->bs.imu_count = count + 1u;
+    return p;
+}
+
+/* The usual tick, coded apart from the general path below (the same bytes, fewer instructions:
+ * no tests for what is absent, and a small function's registers): the block is open, an IMU sample
+ * whose time offset did not change and whose six channels are all on the count grid, the tick
+ * time's residual within [-3, 3], and nothing else (no event; the caller has checked that no ToF
+ * sample, flow frame or fresh command came). false, having changed nothing, on any other tick. */
+__attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, const hf_output_t *out) {
+    const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
+    const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
+    if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || (uint32_t)(dt + DT_BIAS) >= DT_ESC)
+        return false;
+    int32_t cnt[HF_REC_IMU_CH];
+    if (imu_counts(r, in, cnt) != 0u) return false;
+    const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
+    const bool flow_step = (tick_work & 1u) != 0u;
+    uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
+    p0[0] = (uint8_t)(F_IMU | ((uint32_t)(dt + DT_BIAS) << DT_SHIFT));
+    r->t_prev = in->t_us;
+    r->fresh_prev = 0u;
+    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, &r->escapes);
+    const uint32_t new_bytes = (uint32_t)(p - p0);
+    r->wp += new_bytes;
+    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+    if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
+    tick_tail(r, tick_work != 0u, flow_step, false);
+    return true;
+}
+
 void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd,
                           const hf_output_t *out) {
     if (!r->ok || !in) return;
+    if (!in->tof_new && !in->flow_new && (!cmd || !cmd->fresh) && log_usual_tick(r, in, out)) return;
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
@@ -586,12 +713,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         flags |= F_IMU;
         imu_off = (int32_t)(in->imu_t_us - in->t_us);
         if (imu_off != r->imu_off_prev) flags |= F_IMU_OFF;
-        const float ig = r->inv_gyro_lsb, lg = r->cfg.gyro_lsb_rads, ia = r->inv_acc_lsb, la = r->cfg.acc_lsb_ms2;
-#pragma GCC unroll 3
-        for (int c = 0; c < 3; ++c) {
-            if (!to_count(in->gyro_rads[c], ig, lg, &cnt[c])) rawmask |= 1u << c;
-            if (!to_count(in->acc_ms2[c], ia, la, &cnt[3 + c])) rawmask |= 8u << c;
-        }
+        rawmask = imu_counts(r, in, cnt);
         if (rawmask) flags |= F_IMU_RAW;
     }
     if (in->tof_new) flags |= F_TOF;
@@ -638,42 +760,26 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
             p = put_s8e(p, (int32_t)((uint32_t)imu_off - (uint32_t)r->imu_off_prev), &esc);
             r->imu_off_prev = imu_off;
         }
-        const uint32_t season = r->cfg.season;
-        const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
-        const bool warm = season > 0u && count >= season;
-        const uint32_t use_season = warm ? r->pred_mask : 0u;
-        if (warm && !flow_step) { /* (not on a flow frame's step: the flight's heaviest ticks) */
-            /* the next block's predictor choice: the two predictors' costs of one channel a sample,
-             * the channels in turn (a sixth of the work of costing all six) */
-            const uint32_t k = r->bs.cost_ch;
-            if (!(rawmask & (1u << k))) {
-                const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
-                r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
-                r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
-            }
-            r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
-        }
-        /* six residual bytes (ESC8 for a residual outside [-127, 127] or a raw channel), then in
-         * channel order a raw channel's float (4 bytes) and a wide residual's count (2 bytes) */
-        uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
-        if (!rawmask) { /* the usual sample */
-#pragma GCC unroll 6
-            for (int c = 0; c < HF_REC_IMU_CH; ++c) {
-                const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
-                const int32_t v = cnt[c] - pred;
-                const uint32_t w = (uint32_t)(v + 127) > 254u;
-                p[c] = w ? (uint8_t)ESC8 : (uint8_t)v;
-                wide |= w << c;
-                r->imu_last[c] = (int16_t)cnt[c];
-                r->hist[c][hpos] = (int16_t)cnt[c];
-            }
-            p += HF_REC_IMU_CH;
-            for (uint32_t m = wide; m; m &= m - 1u) {
-                put_u16(p, (uint32_t)cnt[__builtin_ctz(m)]);
-                p += 2;
-                esc++;
-            }
+        if (!rawmask) {
+            p = code_imu_counts(r, p, cnt, flow_step, &esc); /* the usual sample */
         } else {
+            /* raw channels (off the count grid): the costing of the counted ones, ESC8 for each raw
+             * channel and a wide residual, then in channel order a raw channel's float (4 bytes)
+             * and a wide residual's count (2 bytes) */
+            const uint32_t season = r->cfg.season;
+            const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
+            const bool warm = season > 0u && count >= season;
+            const uint32_t use_season = warm ? r->pred_mask : 0u;
+            if (warm && !flow_step) {
+                const uint32_t k = r->bs.cost_ch;
+                if (!(rawmask & (1u << k))) {
+                    const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
+                    r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
+                    r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
+                }
+                r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
+            }
+            uint32_t wide = 0u;
             *p++ = (uint8_t)rawmask;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
                 const int32_t pred = (use_season & (1u << c)) ? r->hist[c][hpos] : r->imu_last[c];
@@ -700,9 +806,9 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
                     esc++;
                 }
             }
+            r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
+            r->bs.imu_count = count + 1u;
         }
-        r->bs.hpos = (season > 0u && hpos + 1u < season) ? hpos + 1u : 0u;
-        r->bs.imu_count = count + 1u;
     }
 
     if (in->tof_new) {
@@ -775,46 +881,7 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
 
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
 
-    r->n_ticks++;
-    r->tick_index++;
-    uint32_t bytes = r->wp - (r->blk + REC_HDR);
-    if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
-        /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
-         * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
-        if (!busy || (r->close_deferred >= REC_DEFER_MAX && !flow_step) ||
-            r->close_deferred >= 2u * REC_DEFER_MAX) {
-            const uint32_t seq = r->seq;
-            close_data_block(r);
-            if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */
-            r->close_deferred = 0u;
-            block_work = true;
-        } else {
-            r->close_deferred++;
-        }
-    }
-    /* a closed block's seal (the rest of its CRC, 8 words a tick, and its header), then a
-     * snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
-     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick);
-     * one of the two a tick */
-    bool sealed_now = false;
-    if (r->seal_pending && !block_work) {
-        if (!busy || (r->seal_deferred >= REC_DEFER_MAX && !flow_step) || r->seal_deferred >= 2u * REC_DEFER_MAX) {
-            seal_step(r, REC_SEAL_WORDS);
-            r->seal_deferred = 0u;
-            sealed_now = true;
-        } else {
-            r->seal_deferred++;
-        }
-    }
-    if (r->snap_pending && !sealed_now) {
-        if ((!busy && !block_work) || (r->snap_deferred >= REC_DEFER_MAX && !flow_step) ||
-            r->snap_deferred >= 2u * REC_DEFER_MAX) {
-            snapshot_crc_step(r, r->cfg.snapshot_chunk);
-            r->snap_deferred = 0u;
-        } else {
-            r->snap_deferred++;
-        }
-    }
+    tick_tail(r, busy, flow_step, block_work);
 }
 
 void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
