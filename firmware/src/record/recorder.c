@@ -660,11 +660,64 @@ __attribute__((noinline)) static uint8_t *code_imu_counts(hf_recorder_t *r, uint
     return p;
 }
 
+/* A ToF sample: tag byte (TOF_*), [put_s8e offset change], u16 count or the float's 4 bytes,
+ * [reliability]. Returns the next byte. */
+__attribute__((noinline)) static uint8_t *code_tof(hf_recorder_t *r, uint8_t *p, const hf_input_t *in, uint32_t *esc) {
+    const int32_t off = (int32_t)(in->tof_t_us - in->t_us);
+    const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->tof_off_prev);
+    uint8_t *tag = p++;
+    uint32_t t = 0u;
+    if (doff) {
+        t |= TOF_OFF;
+        p = put_s8e(p, doff, esc);
+    }
+    r->tof_off_prev = off;
+    int32_t d;
+    if (to_ucount(in->tof_distance_m, r->inv_tof_lsb, r->cfg.tof_lsb_m, &d)) {
+        t |= TOF_COUNT;
+        put_u16(p, (uint32_t)d);
+        p += 2;
+        r->tof_prev = (uint16_t)d;
+    } else {
+        put32(p, fbits(in->tof_distance_m));
+        p += 4;
+    }
+    if (in->tof_reliability != r->rel_prev) {
+        t |= TOF_REL;
+        *p++ = in->tof_reliability;
+        r->rel_prev = in->tof_reliability;
+    }
+    *tag = (uint8_t)t;
+    return p;
+}
+
+/* A flow frame: tag byte (FLOW_*), [put_s8e offset change], dx and dy (put_s8e), [squal]. */
+__attribute__((noinline)) static uint8_t *code_flow(hf_recorder_t *r, uint8_t *p, const hf_input_t *in, uint32_t *esc) {
+    const int32_t off = (int32_t)(in->flow_t_us - in->t_us);
+    const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->flow_off_prev);
+    uint8_t *tag = p++;
+    uint32_t t = 0u;
+    if (doff) {
+        t |= FLOW_OFF;
+        p = put_s8e(p, doff, esc);
+    }
+    r->flow_off_prev = off;
+    p = put_s8e(p, in->flow_dx, esc);
+    p = put_s8e(p, in->flow_dy, esc);
+    if (in->flow_squal != r->squal_prev) {
+        t |= FLOW_SQUAL;
+        *p++ = in->flow_squal;
+        r->squal_prev = in->flow_squal;
+    }
+    *tag = (uint8_t)t;
+    return p;
+}
+
 /* The usual tick, coded apart from the general path below (the same bytes, fewer instructions:
- * no tests for what is absent, and a small function's registers): the block is open, an IMU sample
- * whose time offset did not change and whose six channels are all on the count grid, the tick
- * time's residual within [-3, 3], and nothing else (no event; the caller has checked that no ToF
- * sample, flow frame or fresh command came). false, having changed nothing, on any other tick. */
+ * no tests for what cannot occur, and a small function's registers): the block is open, an IMU
+ * sample whose time offset did not change and whose six channels are all on the count grid, the
+ * tick time's residual within [-3, 3], and nothing else (no event; the caller has checked that no
+ * ToF sample, flow frame or fresh command came). false, having changed nothing, on any other tick. */
 __attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, const hf_output_t *out) {
     const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
     const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
@@ -687,12 +740,61 @@ __attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_
     return true;
 }
 
+/* A tick that is usual but for a ToF sample, a flow frame or a fresh command whose body did not
+ * change (the radio repeating its last packet; the caller has compared it): the same conditions
+ * and bytes as log_usual_tick otherwise. */
+__attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
+                                                       const hf_output_t *out) {
+    const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
+    const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
+    if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || (uint32_t)(dt + DT_BIAS) >= DT_ESC)
+        return false;
+    int32_t cnt[HF_REC_IMU_CH];
+    if (imu_counts(r, in, cnt) != 0u) return false;
+    const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
+    const bool flow_step = (tick_work & 1u) != 0u;
+    uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
+    uint32_t flags = F_IMU | (in->tof_new ? F_TOF : 0u) | (in->flow_new ? F_FLOW : 0u) | (fresh ? F_FRESH : 0u);
+    p0[0] = (uint8_t)(flags | ((uint32_t)(dt + DT_BIAS) << DT_SHIFT));
+    r->t_prev = in->t_us;
+    r->fresh_prev = fresh ? 1u : 0u;
+    uint32_t esc = r->escapes;
+    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, &esc);
+    if (in->tof_new) p = code_tof(r, p, in, &esc);
+    if (in->flow_new) p = code_flow(r, p, in, &esc);
+    r->escapes = esc;
+    const uint32_t new_bytes = (uint32_t)(p - p0);
+    r->wp += new_bytes;
+    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+    if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
+    tick_tail(r, in->tof_new || in->flow_new || tick_work != 0u, flow_step, false);
+    return true;
+}
+
 void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd,
                           const hf_output_t *out) {
     if (!r->ok || !in) return;
-    if (!in->tof_new && !in->flow_new && (!cmd || !cmd->fresh) && log_usual_tick(r, in, out)) return;
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
+    const uint8_t fresh = cmd->fresh ? 1u : 0u;
+    uint32_t cdiff[CMD_WORDS];
+    uint32_t cmd_diff = 0u;
+    if (fresh) {
+        /* The command's body is what the flight software reads only on a fresh tick
+         * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
+         * the last stored body on the other ticks (the digest proves that is all it read). */
+        cmd_diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
+        cdiff[0] = cmd_diff;
+        for (uint32_t k = 1; k < CMD_WORDS; ++k) {
+            cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
+            cmd_diff |= cdiff[k];
+        }
+        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
+        cdiff[5] &= CMD_KIND_MASK;
+    }
+    if (!cmd_diff && (!in->tof_new && !in->flow_new && !fresh ? log_usual_tick(r, in, out)
+                                                                : log_arrival_tick(r, in, fresh != 0u, out)))
+        return;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
      * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
      * flow frame (this function codes them), or where hf_flight_step worked on a measurement
@@ -718,23 +820,8 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
     }
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
-    uint8_t fresh = cmd->fresh ? 1u : 0u;
-    uint32_t cdiff[CMD_WORDS];
-    if (fresh) {
-        /* The command's body is what the flight software reads only on a fresh tick
-         * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
-         * the last stored body on the other ticks (the digest proves that is all it read). */
-        flags |= F_FRESH;
-        uint32_t diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
-        cdiff[0] = diff;
-        for (uint32_t k = 1; k < CMD_WORDS; ++k) {
-            cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
-            diff |= cdiff[k];
-        }
-        if (diff) flags |= F_CMD;
-        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
-        cdiff[5] &= CMD_KIND_MASK;
-    }
+    if (fresh) flags |= F_FRESH;
+    if (cmd_diff) flags |= F_CMD;
     if (r->n_events) flags |= F_EVENT;
     if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
 
@@ -811,53 +898,8 @@ void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_comma
         }
     }
 
-    if (in->tof_new) {
-        const int32_t off = (int32_t)(in->tof_t_us - in->t_us);
-        const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->tof_off_prev);
-        uint8_t *tag = p++;
-        uint32_t t = 0u;
-        if (doff) {
-            t |= TOF_OFF;
-            p = put_s8e(p, doff, &esc);
-        }
-        r->tof_off_prev = off;
-        int32_t d;
-        if (to_ucount(in->tof_distance_m, r->inv_tof_lsb, r->cfg.tof_lsb_m, &d)) {
-            t |= TOF_COUNT;
-            put_u16(p, (uint32_t)d);
-            p += 2;
-            r->tof_prev = (uint16_t)d;
-        } else {
-            put32(p, fbits(in->tof_distance_m));
-            p += 4;
-        }
-        if (in->tof_reliability != r->rel_prev) {
-            t |= TOF_REL;
-            *p++ = in->tof_reliability;
-            r->rel_prev = in->tof_reliability;
-        }
-        *tag = (uint8_t)t;
-    }
-
-    if (in->flow_new) {
-        const int32_t off = (int32_t)(in->flow_t_us - in->t_us);
-        const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->flow_off_prev);
-        uint8_t *tag = p++;
-        uint32_t t = 0u;
-        if (doff) {
-            t |= FLOW_OFF;
-            p = put_s8e(p, doff, &esc);
-        }
-        r->flow_off_prev = off;
-        p = put_s8e(p, in->flow_dx, &esc);
-        p = put_s8e(p, in->flow_dy, &esc);
-        if (in->flow_squal != r->squal_prev) {
-            t |= FLOW_SQUAL;
-            *p++ = in->flow_squal;
-            r->squal_prev = in->flow_squal;
-        }
-        *tag = (uint8_t)t;
-    }
+    if (in->tof_new) p = code_tof(r, p, in, &esc);
+    if (in->flow_new) p = code_flow(r, p, in, &esc);
 
     if (flags & F_CMD) p = write_command(r, p, cmd, cdiff);
 
