@@ -91,8 +91,8 @@ def main() -> int:
     fp = r["footprint"]
     print(f"flash {r['flash_bytes']} B, static RAM {r['static_ram_bytes']} B (+ recorder {fp['recorder_buffer_bytes']} B), "
           f"stack high-water {fp['stack_high_water_bytes']} B; libm symbols: {fp['libm_symbols'] or 'none'}")
-    for obj, v in list(fp["by_object"].items())[:16]:
-        print(f"  {obj:<22} flash {v['flash']:>6}  ram {v['ram']:>6}")
+    for obj, v in list(fp["by_source"].items())[:16]:
+        print(f"  {obj:<28} flash {v['flash']:>6}  ram {v['ram']:>6}")
     print(f"recorder: {r['recorder_bytes_per_tick']} B/tick -> {r['recorder_seconds_in_200kb']} s in 200 KB "
           f"({r['recorder']['stream']})")
     sim = r["recorder"].get("simulator", {})

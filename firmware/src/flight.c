@@ -163,7 +163,10 @@ static bool state_finite(const hf_flight_t *f) {
     return d == 0.0f;
 }
 
-void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *command, hf_output_t *out) {
+/* noinline: a port calls it between two timer reads (the cost harness); with link-time optimisation
+ * it could otherwise be inlined into the port's loop and its code scheduled across them */
+__attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *in, const hf_command_t *command,
+                                              hf_output_t *out) {
     HF_STAGE(HF_STAGE_ATTITUDE);
     const hf_flight_params_t *p = &f->params;
     float dt = 0.0f;

@@ -90,36 +90,47 @@ def footprint(elf: Path) -> dict:
             "sections": {k: v for k, v in sec.items() if v and not k.startswith((".debug", ".comment", ".ARM.attr"))}}
 
 
-def flash_by_object(map_path: Path) -> dict:
-    """Code + read-only data per object file of the footprint image (from the linker map)."""
-    text = Path(map_path).read_text()
-    body = text[text.find("Linker script and memory map"):]
+def flash_by_source(elf: Path) -> dict:
+    """Code + read-only data and static RAM per source file of the footprint image, from its symbols
+    (size and, from the debug information, the source file of each). The image is linked with
+    link-time optimisation, so the linker map names one LTO partition, not the objects; a function
+    inlined into another counts where it was inlined. Code without a source line (the start-up
+    assembly) by name; data without one (the port's globals, constants) together."""
+    out = subprocess.run([m4.CROSS + "nm", "-S", "-l", "--defined-only", str(elf)], capture_output=True,
+                         text=True, check=True).stdout
+    secs = subprocess.run([m4.CROSS + "size", "-A", "-d", str(elf)], capture_output=True, text=True,
+                          check=True).stdout
+    rec = None
+    for line in secs.splitlines():
+        p = line.split()
+        if len(p) >= 3 and p[0] == ".recorder":
+            rec = (int(p[2]), int(p[2]) + int(p[1]))
     sizes: dict = {}
-    pending = None
-    for line in body.splitlines():
-        m = re.match(r"^ (\.(?:text|rodata|data|bss|isr_vector)[^\s]*)\s*(0x[0-9a-f]+)?\s*(0x[0-9a-f]+)?\s*(.*)$", line)
-        if m and m.group(2) is None:
-            pending = m.group(1)
+    for line in out.splitlines():
+        head, _tab, where = line.partition("\t")
+        p = head.split()
+        if len(p) != 4:
             continue
-        if m:
-            name, size, obj = m.group(1), int(m.group(3), 16), m.group(4)
-        elif pending and re.match(r"^\s+0x[0-9a-f]+\s+0x[0-9a-f]+\s+\S", line):
-            _a, size_s, obj = line.split(None, 2)
-            name, size = pending, int(size_s, 16)
-            pending = None
+        addr, size, kind, name = int(p[0], 16), int(p[1], 16), p[2], p[3]
+        if kind not in "TtWwRrDdBb" or size == 0:
+            continue
+        if rec and rec[0] <= addr < rec[1]:
+            continue  # the recorder's buffer (its own section, reported apart)
+        if where:
+            key = Path(where.rsplit(":", 1)[0]).name
+        elif kind in "TtWw":
+            key = name + " (no source line)"
         else:
-            pending = None
-            continue
-        kind = "ram" if name.startswith(".bss") else "flash" if not name.startswith(".data") else "both"
-        key = Path(obj.split("(")[0]).name if "(" not in obj else obj.split("(")[-1].rstrip(")")
-        if ".recorder" in name:
-            continue
+            key = "data without a source line"
         d = sizes.setdefault(key, {"flash": 0, "ram": 0})
-        if kind in ("flash", "both"):
-            d["flash"] += size
-        if kind in ("ram", "both"):
+        if kind in "Bb":
             d["ram"] += size
-    return dict(sorted(sizes.items(), key=lambda kv: -kv[1]["flash"]))
+        elif kind in "Dd":
+            d["flash"] += size
+            d["ram"] += size
+        else:
+            d["flash"] += size
+    return dict(sorted(sizes.items(), key=lambda kv: (-kv[1]["flash"], -kv[1]["ram"])))
 
 
 def check_no_libm(elf: Path) -> list:
@@ -447,7 +458,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
     result["flash_bytes"] = fp["flash_bytes"]
     result["static_ram_bytes"] = fp["static_ram_bytes"]
     result["footprint"] = {**fp, "stack_high_water_bytes": mini["stack"],
-                           "by_object": flash_by_object(build_dir / "hf_m4_min.map"),
+                           "by_source": flash_by_source(build_dir / "hf_m4_min.elf"),
                            "libm_symbols": check_no_libm(build_dir / "hf_m4_min.elf"),
                            "instructions_in_image": disasm_counts(build_dir / "hf_m4_min.elf"),
                            "goals": {"flash_bytes": 32 * 1024, "static_ram_bytes": 16 * 1024}}

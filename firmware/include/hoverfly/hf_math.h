@@ -19,6 +19,12 @@
 /* Code that runs once (init, a dump) or only to restart: optimised for size and placed off the
  * tick's path (flash is the tighter of the M4's budgets). The same IEEE arithmetic either way. */
 #define HF_COLD __attribute__((cold))
+/* The vector and quaternion helpers below: always inlined. With link-time optimisation (the
+ * Cortex-M4 image) the inliner weighs the whole program's growth and emitted hf_q_mul,
+ * hf_q_rotate, hf_q_normalize, ... out of line, called from the tick (docs/firmware-port.md, the
+ * eighth round). hf_sqrtf, hf_clampf and hf_isfinitef keep plain static inline: the planner
+ * (Cortex-M0 build) uses only those, so its code does not depend on this. */
+#define HF_INLINE static inline __attribute__((always_inline))
 
 #define HF_PI 3.14159265358979323846f
 #define HF_GRAVITY_MS2 9.80665f
@@ -57,30 +63,30 @@ static inline bool hf_isfinitef(float x) { return (x - x) == 0.0f; } /* NaN and 
 /* x - x: +0 for a finite x, NaN for +-inf and NaN. A NaN stays NaN through a sum, so a sum of these
  * is 0 exactly when every term is finite: one compare for several values (not a sum of the values
  * themselves, which could overflow). */
-static inline float hf_fin_d(float x) { return x - x; }
+HF_INLINE float hf_fin_d(float x) { return x - x; }
 
 /* Vectors */
-static inline hf_vec3_t hf_v3(float x, float y, float z) {
+HF_INLINE hf_vec3_t hf_v3(float x, float y, float z) {
     hf_vec3_t v = {x, y, z};
     return v;
 }
-static inline hf_vec3_t hf_v3_add(hf_vec3_t a, hf_vec3_t b) { return hf_v3(a.x + b.x, a.y + b.y, a.z + b.z); }
-static inline hf_vec3_t hf_v3_sub(hf_vec3_t a, hf_vec3_t b) { return hf_v3(a.x - b.x, a.y - b.y, a.z - b.z); }
-static inline hf_vec3_t hf_v3_scale(hf_vec3_t a, float s) { return hf_v3(a.x * s, a.y * s, a.z * s); }
-static inline float hf_v3_dot(hf_vec3_t a, hf_vec3_t b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-static inline hf_vec3_t hf_v3_cross(hf_vec3_t a, hf_vec3_t b) {
+HF_INLINE hf_vec3_t hf_v3_add(hf_vec3_t a, hf_vec3_t b) { return hf_v3(a.x + b.x, a.y + b.y, a.z + b.z); }
+HF_INLINE hf_vec3_t hf_v3_sub(hf_vec3_t a, hf_vec3_t b) { return hf_v3(a.x - b.x, a.y - b.y, a.z - b.z); }
+HF_INLINE hf_vec3_t hf_v3_scale(hf_vec3_t a, float s) { return hf_v3(a.x * s, a.y * s, a.z * s); }
+HF_INLINE float hf_v3_dot(hf_vec3_t a, hf_vec3_t b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+HF_INLINE hf_vec3_t hf_v3_cross(hf_vec3_t a, hf_vec3_t b) {
     return hf_v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
 static inline float hf_v3_norm(hf_vec3_t a) { return hf_sqrtf(hf_v3_dot(a, a)); }
-static inline float hf_v3_fin_d(hf_vec3_t a) { return hf_fin_d(a.x) + hf_fin_d(a.y) + hf_fin_d(a.z); }
-static inline bool hf_v3_isfinite(hf_vec3_t a) { return hf_v3_fin_d(a) == 0.0f; }
+HF_INLINE float hf_v3_fin_d(hf_vec3_t a) { return hf_fin_d(a.x) + hf_fin_d(a.y) + hf_fin_d(a.z); }
+HF_INLINE bool hf_v3_isfinite(hf_vec3_t a) { return hf_v3_fin_d(a) == 0.0f; }
 
 /* Quaternions */
-static inline hf_quat_t hf_q_identity(void) {
+HF_INLINE hf_quat_t hf_q_identity(void) {
     hf_quat_t q = {1.0f, 0.0f, 0.0f, 0.0f};
     return q;
 }
-static inline hf_quat_t hf_q_mul(hf_quat_t a, hf_quat_t b) {
+HF_INLINE hf_quat_t hf_q_mul(hf_quat_t a, hf_quat_t b) {
     hf_quat_t r;
     r.w = a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z;
     r.x = a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y;
@@ -88,51 +94,51 @@ static inline hf_quat_t hf_q_mul(hf_quat_t a, hf_quat_t b) {
     r.z = a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w;
     return r;
 }
-static inline hf_quat_t hf_q_conj(hf_quat_t q) {
+HF_INLINE hf_quat_t hf_q_conj(hf_quat_t q) {
     hf_quat_t r = {q.w, -q.x, -q.y, -q.z};
     return r;
 }
-static inline hf_quat_t hf_q_normalize(hf_quat_t q) {
+HF_INLINE hf_quat_t hf_q_normalize(hf_quat_t q) {
     float n = hf_sqrtf(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
     if (!(n > 1e-12f) || !hf_isfinitef(n)) return hf_q_identity();
     float inv = 1.0f / n;
     hf_quat_t r = {q.w * inv, q.x * inv, q.y * inv, q.z * inv};
     return r;
 }
-static inline float hf_q_fin_d(hf_quat_t q) { return hf_fin_d(q.w) + hf_fin_d(q.x) + hf_fin_d(q.y) + hf_fin_d(q.z); }
-static inline bool hf_q_isfinite(hf_quat_t q) { return hf_q_fin_d(q) == 0.0f; }
+HF_INLINE float hf_q_fin_d(hf_quat_t q) { return hf_fin_d(q.w) + hf_fin_d(q.x) + hf_fin_d(q.y) + hf_fin_d(q.z); }
+HF_INLINE bool hf_q_isfinite(hf_quat_t q) { return hf_q_fin_d(q) == 0.0f; }
 /* Rotate a body vector into the world frame, and back: v' = v + 2 w (u x v) + 2 u x (u x v),
  * u = (x, y, z): two cross products, no matrix. */
-static inline hf_vec3_t hf_q_rotate(hf_quat_t q, hf_vec3_t v) {
+HF_INLINE hf_vec3_t hf_q_rotate(hf_quat_t q, hf_vec3_t v) {
     hf_vec3_t u = hf_v3(q.x, q.y, q.z);
     hf_vec3_t t = hf_v3_scale(hf_v3_cross(u, v), 2.0f);
     return hf_v3_add(hf_v3_add(v, hf_v3_scale(t, q.w)), hf_v3_cross(u, t));
 }
-static inline hf_vec3_t hf_q_rotate_inv(hf_quat_t q, hf_vec3_t v) { return hf_q_rotate(hf_q_conj(q), v); }
+HF_INLINE hf_vec3_t hf_q_rotate_inv(hf_quat_t q, hf_vec3_t v) { return hf_q_rotate(hf_q_conj(q), v); }
 /* hf_q_rotate(q, e_x) and hf_q_rotate(q, e_y) (the body x and y axes in the world frame) with the
  * products of the unit vector's zeros left out: the same operations on the other terms in the same
  * order, so the same values (a zero result may differ in its sign only). t = 2 u x e. */
-static inline hf_vec3_t hf_q_body_x_in_world(hf_quat_t q) {
+HF_INLINE hf_vec3_t hf_q_body_x_in_world(hf_quat_t q) {
     const float ty = q.z * 2.0f, tz = -q.y * 2.0f;
     return hf_v3(1.0f + (q.y * tz - q.z * ty), ty * q.w - q.x * tz, tz * q.w + q.x * ty);
 }
-static inline hf_vec3_t hf_q_body_y_in_world(hf_quat_t q) {
+HF_INLINE hf_vec3_t hf_q_body_y_in_world(hf_quat_t q) {
     const float tx = -q.z * 2.0f, tz = q.x * 2.0f;
     return hf_v3(tx * q.w + q.y * tz, 1.0f + (q.z * tx - q.x * tz), tz * q.w - q.y * tx);
 }
 /* hf_q_rotate_inv(q, (0, 0, vz)) the same way: u = -(x, y, z), t = 2 u x (0, 0, vz). */
-static inline hf_vec3_t hf_q_rotate_inv_z(hf_quat_t q, float vz) {
+HF_INLINE hf_vec3_t hf_q_rotate_inv_z(hf_quat_t q, float vz) {
     const float ux = -q.x, uy = -q.y, uz = -q.z;
     const float tx = (uy * vz) * 2.0f, ty = -(ux * vz) * 2.0f;
     return hf_v3(tx * q.w - uz * ty, ty * q.w + uz * tx, vz + (ux * ty - uy * tx));
 }
 /* Row 3 of the rotation matrix: the world z axis seen in the body frame (body "up"),
  * and column 3: the body z axis in the world frame. R33 = cos(tilt). */
-static inline hf_vec3_t hf_q_world_up_in_body(hf_quat_t q) {
+HF_INLINE hf_vec3_t hf_q_world_up_in_body(hf_quat_t q) {
     return hf_v3(2.0f * (q.x * q.z - q.w * q.y), 2.0f * (q.y * q.z + q.w * q.x),
                  q.w * q.w - q.x * q.x - q.y * q.y + q.z * q.z);
 }
-static inline hf_vec3_t hf_q_body_z_in_world(hf_quat_t q) {
+HF_INLINE hf_vec3_t hf_q_body_z_in_world(hf_quat_t q) {
     return hf_v3(2.0f * (q.x * q.z + q.w * q.y), 2.0f * (q.y * q.z - q.w * q.x),
                  q.w * q.w - q.x * q.x - q.y * q.y + q.z * q.z);
 }

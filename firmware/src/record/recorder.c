@@ -71,7 +71,7 @@ HF_COLD static void crc_table_build(uint32_t t[256]) {
     }
 }
 
-static inline uint32_t crc_word(const uint32_t *t, uint32_t crc, uint32_t w) {
+HF_INLINE uint32_t crc_word(const uint32_t *t, uint32_t crc, uint32_t w) { /* the CRC's inner step: inlined */
     crc ^= w; /* a little-endian word is its four bytes, lowest first */
     crc = t[crc & 0xFFu] ^ (crc >> 8);
     crc = t[crc & 0xFFu] ^ (crc >> 8);
@@ -771,8 +771,9 @@ __attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const h
     return true;
 }
 
-void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd,
-                          const hf_output_t *out) {
+/* noinline: as hf_flight_step (flight.c), between a port's two timer reads */
+__attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd,
+                                                   const hf_output_t *out) {
     if (!r->ok || !in) return;
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
