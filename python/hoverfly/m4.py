@@ -87,7 +87,7 @@ def _require_toolchain() -> None:
 def build(build_dir: Path | str = BUILD_DIR, jobs: Optional[int] = None) -> Path:
     """Build every M4 image and the host stream tool (make -C firmware/ports/cortex-m4)."""
     _require_toolchain()
-    build_dir = Path(build_dir)
+    build_dir = Path(build_dir).resolve()  # make runs in PORT_DIR: a relative path would land there
     cmd = ["make", "-s", "-C", str(PORT_DIR), f"BUILD={build_dir}", f"-j{jobs or os.cpu_count() or 2}", "all"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
@@ -97,7 +97,7 @@ def build(build_dir: Path | str = BUILD_DIR, jobs: Optional[int] = None) -> Path
 
 def build_host_tools(build_dir: Path | str = BUILD_DIR, jobs: Optional[int] = None) -> Path:
     """Only the host tools (plant_stream, hf_layout_host): a C compiler, no ARM toolchain."""
-    build_dir = Path(build_dir)
+    build_dir = Path(build_dir).resolve()  # as in build()
     if shutil.which("make") is None or shutil.which(os.environ.get("HOSTCC", "cc")) is None:
         raise ToolchainMissing("make and a host C compiler (cc) are needed")
     targets = [str(build_dir / "plant_stream"), str(build_dir / "hf_layout_host")]
