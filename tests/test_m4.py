@@ -91,14 +91,16 @@ def test_bit_exact_synthetic_stream(build, tmp_path):
 
 
 def test_m4_recorder_dump_is_the_hosts(closed_loop):
-    """Same stream, same bytes: the recorder is integer code plus an exact float check. (Snapshots
-    hold raw struct bytes, padding included, so those blocks may differ; everything else matches.)"""
+    """Same stream, same bytes, the whole dump: the recorder is integer code plus an exact float
+    check, and the snapshots' raw hf_flight_t bytes match too (the layout is the same, and the one
+    padding hole a struct assignment used to fill with stack garbage, after tof_meas.status, is a
+    zeroed field now)."""
     _s, _run, d = closed_loop
     a = replay.decode(d / "prod" / "m4_rec.bin")
     b = replay.decode(d / "host_rec.bin")
     assert a.stop is None and b.stop is None
-    assert [x.payload for x in a.blocks if x.type != replay.T_SNAPSHOT] == \
-           [x.payload for x in b.blocks if x.type != replay.T_SNAPSHOT]
+    assert any(x.type == replay.T_SNAPSHOT for x in a.blocks)
+    assert (d / "prod" / "m4_rec.bin").read_bytes() == (d / "host_rec.bin").read_bytes()
 
 
 def test_replay_of_the_m4_dump(closed_loop):

@@ -265,7 +265,7 @@ def _config(rc: m4.RecorderConfig) -> dict:
 
 def test_binding_records_what_the_host_tool_records(flight):
     """firmware.record_stream (hf_flight_step + hf_recorder_log_tick in the binding) writes the same
-    blocks as the host tool (and so as the M4, tests/test_m4.py) on the same stream."""
+    bytes as the host tool (and so as the M4, tests/test_m4.py) on the same stream."""
     from hoverfly import firmware
 
     s, path = flight
@@ -273,8 +273,8 @@ def test_binding_records_what_the_host_tool_records(flight):
                                   start_event=0x4D340001)  # the host tool's (and the M4 ports') START
     a, b = replay.decode(dump), replay.decode(path)
     assert a.stop is None and a.n == s.n
-    assert [x.payload for x in a.blocks if x.type != replay.T_SNAPSHOT] == \
-           [x.payload for x in b.blocks if x.type != replay.T_SNAPSHOT]
+    assert any(x.type == replay.T_SNAPSHOT for x in a.blocks)
+    assert bytes(dump) == path.read_bytes()  # snapshots included: no padding garbage in hf_flight_t
 
 
 def test_record_a_simulated_flight(tmp_path):

@@ -8,7 +8,7 @@
 #define DT (1.0f / 480.0f)
 
 static hf_tof_measurement_t meas(float z, float sigma) {
-    hf_tof_measurement_t m;
+    hf_tof_measurement_t m = {0.0f, 0.0f, 0u, {0}};
     m.z_m = z;
     m.sigma_m = sigma;
     m.status = HF_TOF_OK;
@@ -50,7 +50,7 @@ static void test_gain_reaches_steady_state(void) {
             float S = s.P[0][0] + sigma * sigma;
             k0 = s.P[0][0] / S;
             k1 = s.P[1][0] / S;
-            hf_altitude_update(&s, &(hf_tof_measurement_t){0.05f, sigma, HF_TOF_OK}, 0.0f);
+            hf_altitude_update(&s, &(hf_tof_measurement_t){0.05f, sigma, HF_TOF_OK, {0}}, 0.0f);
         }
     }
     printf("steady-state gain: filter (%.5f, %.4f), Riccati (%.5f, %.4f)\n", (double)k0, (double)k1, K0, K1);
@@ -69,7 +69,7 @@ static void test_tracks_ramp(void) {
     const float v = 0.05f; /* 5 cm/s climb, no acceleration input: the constant-velocity model */
     for (int n = 1; n <= 480 * 6; ++n) {
         hf_altitude_predict(&s, DT, 0.0f);
-        if (n % 16 == 0) hf_altitude_update(&s, &(hf_tof_measurement_t){0.02f + v * (float)n * DT, 0.001f, HF_TOF_OK}, 0.0f);
+        if (n % 16 == 0) hf_altitude_update(&s, &(hf_tof_measurement_t){0.02f + v * (float)n * DT, 0.001f, HF_TOF_OK, {0}}, 0.0f);
     }
     float truth = 0.02f + v * 480.0f * 6.0f * DT;
     printf("ramp: z err %.2e m, zdot err %.2e m/s\n", (double)(s.z_m - truth), (double)(s.zdot_ms - v));
@@ -115,16 +115,16 @@ static void test_gate_and_surface_step(void) {
     int n = 0;
     for (; n < 480; ++n) {
         hf_altitude_predict(&s, DT, 0.0f);
-        if (n % 16 == 15) hf_altitude_update(&s, &(hf_tof_measurement_t){0.05f, 0.001f, HF_TOF_OK}, 0.0f);
+        if (n % 16 == 15) hf_altitude_update(&s, &(hf_tof_measurement_t){0.05f, 0.001f, HF_TOF_OK, {0}}, 0.0f);
     }
     /* a single wild reading is rejected */
-    CHECK(!hf_altitude_update(&s, &(hf_tof_measurement_t){0.2f, 0.001f, HF_TOF_OK}, 0.0f));
+    CHECK(!hf_altitude_update(&s, &(hf_tof_measurement_t){0.2f, 0.001f, HF_TOF_OK, {0}}, 0.0f));
     CHECK_NEAR(s.z_m, 0.05, 1e-4);
     /* flying over a 3 cm obstacle: the height under the robot drops to 2 cm and stays */
     int steps_before = (int)s.surface_steps, confirm_n = 0;
     for (int k = 0; k < 6; ++k) {
         for (int j = 0; j < 16; ++j) hf_altitude_predict(&s, DT, 0.0f);
-        bool used = hf_altitude_update(&s, &(hf_tof_measurement_t){0.02f, 0.001f, HF_TOF_OK}, 0.0f);
+        bool used = hf_altitude_update(&s, &(hf_tof_measurement_t){0.02f, 0.001f, HF_TOF_OK, {0}}, 0.0f);
         if (used && confirm_n == 0) confirm_n = k + 1;
     }
     CHECK((int)s.surface_steps == steps_before + 1);
@@ -134,7 +134,7 @@ static void test_gate_and_surface_step(void) {
     hf_flight_params_default(&fp, HF_STACK_PAPER);
     hf_altitude_init(&s, &fp.altitude);
     hf_altitude_reset(&s, 0.05f);
-    CHECK(hf_altitude_update(&s, &(hf_tof_measurement_t){0.2f, 0.001f, HF_TOF_OK}, 0.0f));
+    CHECK(hf_altitude_update(&s, &(hf_tof_measurement_t){0.2f, 0.001f, HF_TOF_OK, {0}}, 0.0f));
     CHECK(s.surface_steps == 0);
 }
 
@@ -144,7 +144,7 @@ static void test_dropout_and_staleness(void) {
     hf_altitude_t s;
     hf_altitude_init(&s, &p);
     hf_altitude_reset(&s, 0.05f);
-    hf_tof_measurement_t bad = {0.0f, 1.0f, HF_TOF_REJECT_RANGE};
+    hf_tof_measurement_t bad = {0.0f, 1.0f, HF_TOF_REJECT_RANGE, {0}};
     float p00 = s.P[0][0];
     for (int n = 0; n < 480; ++n) {
         hf_altitude_predict(&s, DT, 0.0f);

@@ -38,7 +38,7 @@ typedef struct {
 #define SKIP(m) {offsetof(hf_flight_t, m), sizeof(((hf_flight_t *)0)->m)}
 static const region_t k_state_skipped[] = {
     SKIP(params), SKIP(att.p),     SKIP(alt.p),     SKIP(lat.p),   SKIP(cmd.p),
-    SKIP(pos_ctl.p), SKIP(att_ctl.p), SKIP(alloc.p), SKIP(drive.p),
+    SKIP(pos_ctl.p), SKIP(att_ctl.p), SKIP(alloc.p), SKIP(drive.p), SKIP(tof_meas.reserved),
 };
 
 /* covered[b] = how many table entries (or deliberately skipped members) cover byte b */

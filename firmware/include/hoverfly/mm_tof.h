@@ -60,6 +60,8 @@ typedef struct {
     float z_m;              /* height of the body origin above the surface below */
     float sigma_m;          /* 1-sigma of z_m */
     uint8_t status;         /* hf_tof_status_t */
+    uint8_t reserved[3];    /* 0: the padding as a field, so a copy of the struct is the same bytes
+                               on every build (the recorder's snapshots copy hf_flight_t whole) */
 } hf_tof_measurement_t;
 
 void hf_tof_params_default(hf_tof_params_t *p);

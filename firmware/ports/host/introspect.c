@@ -230,6 +230,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, U32, alt.accepted) X(T, U32, alt.rejected) X(T, U32, alt.surface_steps)                   \
     X(T, U32, alt.step_count) X(T, U8, alt.last_status) X(T, B, alt.valid)                          \
     X(T, F, tof_meas.z_m) X(T, F, tof_meas.sigma_m) X(T, U8, tof_meas.status)                       \
+    X(T, SKIP, tof_meas.reserved)                                                                  \
     /* lateral */                                                                                  \
     X(T, SKIP, lat.p) X(T, FA, lat.v_ms) X(T, FA, lat.pos_m) X(T, FA2, lat.P)                      \
     X(T, FA, lat.last_innovation_ms) X(T, F, lat.since_update_s) X(T, U32, lat.accepted)           \

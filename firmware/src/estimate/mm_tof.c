@@ -1,6 +1,8 @@
 /* mm_tof.c — ToF distance -> height of the body origin above the surface below (see mm_tof.h). */
 #include "hoverfly/mm_tof.h"
 
+#include <string.h>
+
 HF_COLD void hf_tof_params_default(hf_tof_params_t *p) {
     p->lever_m[0] = 0.0f; /* assumption: on the bottom board under the CoM (paper Fig. 1E) */
     p->lever_m[1] = 0.0f;
@@ -28,6 +30,7 @@ hf_tof_measurement_t hf_tof_measure(const hf_tof_params_t *p, const hf_tof_trig_
         trig = &own;
     }
     hf_tof_measurement_t m;
+    memset(&m, 0, sizeof m);
     m.z_m = 0.0f;
     m.sigma_m = 1.0f;
     if (!(hf_fin_d(distance_m) + hf_q_fin_d(q) == 0.0f)) { /* all finite */
