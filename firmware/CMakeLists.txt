@@ -2,8 +2,8 @@
 # C tests.
 
 # Flags for every C target here. Bit-identical float32 on every target needs -ffp-contract=off
-# (no fused multiply-add) and no -ffast-math, ever (see hf_math.h). -flto -ffat-lto-objects
-# -fno-ipa-cp are the Cortex-M4 build's (firmware/ports/cortex-m4/Makefile: its images are linked
+# (no fused multiply-add) and no -ffast-math, ever (see hf_math.h). -O3 -funroll-loops -flto
+# -ffat-lto-objects -fno-ipa-cp are the Cortex-M4 build's (firmware/ports/cortex-m4/Makefile: its images are linked
 # with link-time optimisation); the objects here are fat, so the static libraries also link
 # without it, as the Python modules and the C tests do. The flight software and the
 # host tables are also held to -Wdouble-promotion -Wconversion (float32 stays float32); the tests,
@@ -11,8 +11,8 @@
 add_library(hoverfly_c_flags INTERFACE)
 target_compile_options(hoverfly_c_flags INTERFACE
   $<$<C_COMPILER_ID:GNU,Clang,AppleClang>:
-    -O2 -Wall -Wextra -Werror -Wshadow -ffp-contract=off -fno-math-errno
-    -flto -ffat-lto-objects -fno-ipa-cp>)
+    -O3 -funroll-loops -Wall -Wextra -Werror -Wshadow -ffp-contract=off -fno-math-errno
+    -flto=auto -ffat-lto-objects -fno-ipa-cp>)
 add_library(hoverfly_c_strict INTERFACE)
 target_compile_options(hoverfly_c_strict INTERFACE
   $<$<C_COMPILER_ID:GNU,Clang,AppleClang>:-Wdouble-promotion -Wconversion>)

@@ -11,15 +11,16 @@
 #   hf_m4_layout.elf / hf_layout_host  print every state/params field offset (ARM vs host layout)
 #   plant_stream    host tool: a closed-loop flight on firmware/tests/plant.h, written as a stream
 #
-# The flags are the host build's (firmware/CMakeLists.txt: -O2 -Wall -Wextra -Werror -Wshadow
-# -ffp-contract=off -fno-math-errno -flto -ffat-lto-objects -fno-ipa-cp, -Wdouble-promotion
+# The flags are the host build's (firmware/CMakeLists.txt: -O3 -funroll-loops -Wall -Wextra -Werror
+# -Wshadow -ffp-contract=off -fno-math-errno -flto=auto -ffat-lto-objects -fno-ipa-cp, -Wdouble-promotion
 # -Wconversion for the flight software, -std=c11, NDEBUG). Added for the target only: the
 # CPU/FPU/ABI, and -ffunction-sections -fdata-sections with --gc-sections (placement only), and -g
 # (debug sections only; no effect on the code, and not part of the image).
-# Link-time optimisation: the images are linked with -O2 -flto, so the flight software's units
+# Link-time optimisation: the images are linked with -flto, so the flight software's units
 # inline into each other (measured: worst tick -121 instructions, mean -106, flash -4.5 KB; it
 # moves code, not arithmetic: no contraction, no fast-math, and the bit-exact test compares with
-# the host). -fno-ipa-cp: constant propagation across the program would clone every function for
+# the host). -O3 -funroll-loops rather than -O2: worst tick 3,411 -> 3,361, mean 2,780.9 ->
+# 2,770.2, flash +840 B (docs/firmware-port.md, the eighth round). -fno-ipa-cp: constant propagation across the program would clone every function for
 # the one global instance the port passes (g_flight, g_rec) and replace base + offset loads by
 # literal-pool addresses, which measured worse (worst 3,498 against 3,409). Fat LTO objects keep
 # ordinary code beside the LTO form, for nm and for links without -flto (the host's static
@@ -34,13 +35,13 @@ CROSS ?= arm-none-eabi-
 CC_ARM := $(CROSS)gcc
 HOSTCC ?= cc
 
-HF_CFLAGS := -std=c11 -O2 -DNDEBUG -Wall -Wextra -Werror -Wshadow -ffp-contract=off -fno-math-errno \
-             -flto -ffat-lto-objects -fno-ipa-cp
+HF_CFLAGS := -std=c11 -O3 -funroll-loops -DNDEBUG -Wall -Wextra -Werror -Wshadow -ffp-contract=off \
+             -fno-math-errno -flto=auto -ffat-lto-objects -fno-ipa-cp
 HF_STRICT := -Wdouble-promotion -Wconversion
 ARCH := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 ARM_CFLAGS := $(ARCH) $(HF_CFLAGS) -g -ffunction-sections -fdata-sections -I$(FW)/include -I$(FW)/src -I.
 LDSCRIPT := mps2_an386.ld
-ARM_LDFLAGS := $(ARCH) -O2 -flto -fno-ipa-cp -nostartfiles -T $(LDSCRIPT) -Wl,--gc-sections
+ARM_LDFLAGS := $(ARCH) -O3 -funroll-loops -flto=auto -fno-ipa-cp -nostartfiles -T $(LDSCRIPT) -Wl,--gc-sections
 
 FW_SRC := $(sort $(wildcard $(FW)/src/*.c $(FW)/src/*/*.c))
 FW_NAMES := $(patsubst $(FW)/src/%.c,%,$(FW_SRC))
