@@ -62,15 +62,25 @@ def test_default_course_lands(mission):
 
 
 def test_raster_shifted_by_the_transit_lead(mission):
-    """The raster is shifted along the way in by nav's measured lead over the transit
-    (along_lead_fraction 0.04 x the distance from where the transit starts to the prior, docs/
-    planner.md "Drift"). Course 1's transit starts over the pad (nav within ~2 cm of the origin)
-    and its prior is 1.0 m away: lead 4.0 cm, bound +-0.2 cm for where the transit starts (the
-    raster's use of it: the course-2 dev batches in the doc, where the collisions at the lines'
-    near ends went from 2 of 40 to none)."""
+    """The raster is shifted along the way in by along_lead_fraction x the distance from where the
+    transit starts to the prior (nav's lead over the transit, docs/planner.md "Drift"). Re-measured
+    on the current hoverfly gains it is ~0 (-0.3 cm mean), so the default is 0 and the default
+    mission's shift is 0 within 1 mm (float noise only). The shift itself: the same recorded
+    observations up to the search, replayed into a planner with the earlier 0.04, give 4.0 cm,
+    bound +-0.2 cm for where the transit starts (course 1's transit starts over the pad, nav within
+    ~2 cm of the origin; the prior is 1.0 m away). The parameter only acts from the search on, so
+    the replay up to there sees the commands the mission flew."""
     p, _r = mission
-    assert abs(p.state["lead_m"] - 0.04) < 0.002, p.state["lead_m"]
-    assert p.params["along_lead_fraction"] == pytest.approx(0.04)
+    assert p.params["along_lead_fraction"] == 0.0
+    assert abs(p.state["lead_m"]) < 0.001, p.state["lead_m"]
+    q = AutoPlanner({"along_lead_fraction": 0.04})
+    q.reset(p.prior)
+    for obs in p.observations:
+        q.update(obs)
+        if q.state["phase"] == "search":
+            break
+    assert q.state["phase"] == "search"
+    assert abs(q.state["lead_m"] - 0.04) < 0.002, q.state["lead_m"]
 
 
 def test_randomized_batch():

@@ -110,9 +110,12 @@ typedef struct {
     uint8_t mode;
 } result_t;
 
+static float g_drift_fraction = -1.0f; /* >= 0: overrides the default for the next fly() */
+
 static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
     hf_planner_params_t pp;
     hf_planner_params_default(&pp);
+    if (g_drift_fraction >= 0.0f) pp.drift_fraction = g_drift_fraction;
     static hf_planner_t pl;
     hf_planner_init(&pl, &pp, prior);
     static hf_planner_input_t in;
@@ -258,20 +261,33 @@ static void test_lands_on_head_despite_prior_and_drift(void) {
     printf("  landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
 }
 
-/* A drifting estimate (2 mm/s along x, all mission long; the paper quotes ~5 mm/s for its
- * robot, hover_5cm on the twin drifts less) still lands on the head: bound 2 cm, the drift
- * accumulated from the refine chord to touchdown (~6 s, 1.2 cm) plus the 4 mm of the fixed case. */
+/* A steadily drifting estimate (2 mm/s along x, all mission long; the paper quotes ~5 mm/s for
+ * its robot). With the fixes' drift rate applied (drift_fraction 1, the model for a steady drift)
+ * it lands within 1 cm: the two u fixes measure the rate, and what is left is the 6 mm of the
+ * fixed case plus the rate's error over the ~10 s from the last u fix to touchdown. With the
+ * default (0: the twin's current stack has no steady rate, docs/planner.md) the latest fix holds,
+ * and the drift from the last u fix to touchdown (~10 s, 2 cm) is not corrected: bound 2.6 cm,
+ * that plus the fixed case's 6 mm. The steady-drift model must do better than without it. */
 static void test_drifting_estimate(void) {
     world_t w = course();
+    hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
     sim_t s;
     sim_init(&s, &w);
     s.drift_rate = 0.002;
-    hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
-    result_t r = fly(&s, &prior, 120.0);
-    CHECK(r.done);
-    CHECK_EQ(r.phase, HF_PLAN_DONE);
-    CHECK(r.err_m < 0.020);
-    printf("  drifting estimate: landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
+    g_drift_fraction = 1.0f;
+    result_t with_rate = fly(&s, &prior, 120.0);
+    sim_init(&s, &w);
+    s.drift_rate = 0.002;
+    g_drift_fraction = -1.0f;
+    result_t latest_fix = fly(&s, &prior, 120.0);
+    CHECK(with_rate.done && latest_fix.done);
+    CHECK_EQ(with_rate.phase, HF_PLAN_DONE);
+    CHECK_EQ(latest_fix.phase, HF_PLAN_DONE);
+    CHECK(with_rate.err_m < 0.010);
+    CHECK(latest_fix.err_m < 0.026);
+    CHECK(with_rate.err_m < latest_fix.err_m);
+    printf("  drifting estimate: landed %.1f mm (drift rate applied) / %.1f mm (latest fix) from the head centre\n",
+           with_rate.err_m * 1e3, latest_fix.err_m * 1e3);
 }
 
 /* No flower where the prior says: the planner searches the whole region (and its retries), gives

@@ -42,7 +42,7 @@ const ParamField kParams[] = {
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),
     PF(update_period_s), PF(steer_gain), PF(arrive_m), PF(settle_tol_m), PF(settle_s),
     PF(move_timeout_s), PF(estimate_timeout_s), PF(mission_timeout_s), PF(retries),
-    PF(along_lead_fraction), PF(ramp_window_s), PF(descent_lead_per_m),
+    PF(along_lead_fraction), PF(ramp_window_s), PF(descent_lead_per_m), PF(drift_fraction),
 };
 #undef PF
 static_assert(sizeof(kParams) / sizeof(kParams[0]) * sizeof(float) == sizeof(hf_planner_params_t),
@@ -175,6 +175,9 @@ struct Planner {
         d["n_fix_u"] = int(s.n_fix_u);
         d["n_fix_w"] = int(s.n_fix_w);
         d["updates"] = int(s.updates);
+        d["ht_ms"] = double(s.ht_ms);
+        d["fix_u"] = std::vector<double>{s.fix_u[0].coord_m, s.fix_u[0].at_ms, s.fix_u[1].coord_m, s.fix_u[1].at_ms};
+        d["fix_w"] = std::vector<double>{s.fix_w[0].coord_m, s.fix_w[0].at_ms, s.fix_w[1].coord_m, s.fix_w[1].at_ms};
         return d;
     }
 };

@@ -157,6 +157,7 @@ typedef struct {
     float along_lead_fraction;    /* nav's lead along the way in, per metre of transit (measured) */
     float ramp_window_s;          /* a range slide within this, from level, is a surface change */
     float descent_lead_per_m;     /* nav's lead along u per metre of the final descent (measured) */
+    float drift_fraction;         /* of the two fixes' drift rate, this much predicts the head forward */
 } hf_planner_params_t;
 
 typedef struct {

@@ -35,9 +35,10 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->estimate_timeout_s = 2.0f;
     p->mission_timeout_s = 110.0f;
     p->retries = 2.0f;
-    p->along_lead_fraction = 0.04f;   /* nav 2.8-4.4 cm ahead after the 0.85-1.0 m transits (dev seeds, docs) */
+    p->along_lead_fraction = 0.0f;    /* re-measured with the stiffer hoverfly gains: nav -0.3 cm (std 1-1.5) at the first line (was 0.04: +4.4 cm) */
     p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
     p->descent_lead_per_m = 0.033f;   /* dev seed 7: +5.5 / +4.2 mm (std 2.6) over 0.17 / 0.12 m descents */
+    p->drift_fraction = 0.0f;         /* the stiffer hoverfly gains: nav's error wanders (0.5-0.7 cm per line), no steady rate to extrapolate */
 }
 
 const char *hf_planner_phase_name(uint8_t phase) {
@@ -604,8 +605,9 @@ static void take_fix(hf_planner_t *s) {
 /* The head centre predicted now (nav frame) from the latest fixes and the drift rates. */
 static void predict_head(hf_planner_t *s) {
     if (s->n_fix_u == 0u) return;
-    float u = s->fix_u[1].coord_m + s->drift_u * (s->ht_ms - s->fix_u[1].at_ms);
-    float w = s->n_fix_w ? s->fix_w[1].coord_m + s->drift_w * (s->ht_ms - s->fix_w[1].at_ms) : s->w_guess_m;
+    float k = s->p.drift_fraction;
+    float u = s->fix_u[1].coord_m + k * s->drift_u * (s->ht_ms - s->fix_u[1].at_ms);
+    float w = s->n_fix_w ? s->fix_w[1].coord_m + k * s->drift_w * (s->ht_ms - s->fix_w[1].at_ms) : s->w_guess_m;
     for (int i = 0; i < 2; ++i) s->head_m[i] = s->prior.pos_m[i] + u * s->axis_u[i] + w * s->axis_w[i];
 }
 
