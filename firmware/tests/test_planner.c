@@ -111,11 +111,15 @@ typedef struct {
 } result_t;
 
 static float g_drift_fraction = -1.0f; /* >= 0: overrides the default for the next fly() */
+/* The toy's nav has no scale transient over the head's edges (its velocity is the truth's), so its
+ * chord middles are unbiased: edge_lag_s 0 unless a test sets it (test_edge_shift). */
+static float g_edge_lag_s = 0.0f;
 
 static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
     hf_planner_params_t pp;
     hf_planner_params_default(&pp);
     if (g_drift_fraction >= 0.0f) pp.drift_fraction = g_drift_fraction;
+    pp.edge_lag_s = g_edge_lag_s;
     static hf_planner_t pl;
     hf_planner_init(&pl, &pp, prior);
     static hf_planner_input_t in;
@@ -290,6 +294,31 @@ static void test_drifting_estimate(void) {
            with_rate.err_m * 1e3, latest_fix.err_m * 1e3);
 }
 
+/* The edge shift (edge_lag_s): every chord middle is moved back along its line's way out by
+ * edge_lag_s x speed x (zs / (zs - h) + (zs - h) / zs - 2). For the toy's 0.20 m head searched from
+ * 0.28 m at 10 cm/s and edge_lag_s 0.1 that is 1.79 cm: the u lines run along -x (the fix moves
+ * +x), the cross lines along +y (it moves -y), so the landing moves by (+1.79, -1.79) cm against the
+ * same flight without it. Bound +-5 mm per axis: the toy's landings scatter by ~6 mm about their
+ * aim (its ToF noise), and both are in the difference. */
+static void test_edge_shift(void) {
+    world_t w = course();
+    hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
+    sim_t a, b;
+    sim_init(&a, &w);
+    result_t ra = fly(&a, &prior, 120.0);
+    sim_init(&b, &w);
+    g_edge_lag_s = 0.1f;
+    result_t rb = fly(&b, &prior, 120.0);
+    g_edge_lag_s = 0.0f;
+    CHECK_EQ(ra.phase, HF_PLAN_DONE);
+    CHECK_EQ(rb.phase, HF_PLAN_DONE);
+    double zs = 0.28, c = 0.08, shift = 0.1 * 0.1 * (zs / c + c / zs - 2.0);
+    double dx = b.x - a.x, dy = b.y - a.y;
+    CHECK(fabs(dx - shift) < 0.005);
+    CHECK(fabs(dy + shift) < 0.005);
+    printf("  edge shift %.1f mm: landing moved by (%.1f, %.1f) mm\n", shift * 1e3, dx * 1e3, dy * 1e3);
+}
+
 /* No flower where the prior says: the planner searches the whole region (and its retries), gives
  * up with head_not_found and lands; every command finite. */
 static void test_no_flower_gives_up(void) {
@@ -435,6 +464,7 @@ int main(void) {
     RUN_TEST(test_ramp_edge);
     RUN_TEST(test_lands_on_head_despite_prior_and_drift);
     RUN_TEST(test_drifting_estimate);
+    RUN_TEST(test_edge_shift);
     RUN_TEST(test_no_flower_gives_up);
     return hf_test_finish();
 }

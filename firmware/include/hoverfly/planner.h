@@ -158,6 +158,7 @@ typedef struct {
     float ramp_window_s;          /* a range slide within this, from level, is a surface change */
     float descent_lead_per_m;     /* nav's lead along u per metre of the final descent (measured) */
     float drift_fraction;         /* of the two fixes' drift rate, this much predicts the head forward */
+    float edge_lag_s;             /* nav's scale transient over the head's edges, as a time (measured) */
 } hf_planner_params_t;
 
 typedef struct {

@@ -37,7 +37,8 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->retries = 2.0f;
     p->along_lead_fraction = 0.0f;    /* re-measured with the stiffer hoverfly gains: nav -0.3 cm (std 1-1.5) at the first line (was 0.04: +4.4 cm) */
     p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
-    p->descent_lead_per_m = 0.033f;   /* dev seed 7: +5.5 / +4.2 mm (std 2.6) over 0.17 / 0.12 m descents */
+    p->descent_lead_per_m = 0.015f;   /* re-measured, stiffer gains: +1.9 / +1.8 mm (std 2.4-3.6) over 0.15 / 0.10 m (was 0.033: +5.5 / +4.2 mm) */
+    p->edge_lag_s = 0.1f;             /* chord middles 0.4-0.7 cm (course 1) / 0.1-0.3 cm (course 2) along the way out (dev seeds) */
     p->drift_fraction = 0.0f;         /* the stiffer hoverfly gains: nav's error wanders (0.5-0.7 cm per line), no steady rate to extrapolate */
 }
 
@@ -588,11 +589,28 @@ static void add_fix(hf_plan_fix_t fix[2], uint8_t *n, float *drift, float coord,
         *drift = hf_clampf((fix[1].coord_m - fix[0].coord_m) / da, -0.05f, 0.05f);
 }
 
+/* Where the chord's middle lies ahead of the head centre along the way out (measured on the
+ * twin, docs/planner.md): crossing onto the head the height under the flow sensor drops from the
+ * search height zs to zs - h before the altitude filter re-anchors, so for a moment nav scales the
+ * flow by zs / (zs - h) (runs ahead), and stepping off by (zs - h) / zs (lags); the two do not
+ * cancel, and the out leg's pair lies between the chord's two ends: its middle is off by
+ * edge_lag_s x speed x (zs / (zs - h) + (zs - h) / zs - 2) along the way out (0.6 cm for course
+ * 1's 9 cm heads from 17 cm, 0.13 cm for course 2's 3.5 cm from 11.5 cm). */
+static float edge_shift_m(const hf_planner_t *s, float speed_ms) {
+    float zs = s->search_z_m, h = head_height(s), c = zs - h;
+    if (c < 0.01f || h <= 0.0f) return 0.0f;
+    float g = zs / c + c / zs - 2.0f;
+    return hf_clampf(s->p.edge_lag_s * speed_ms * g, 0.0f, 0.02f);
+}
+
 /* The chord of the line just flown fixes the head along the line's axis. */
 static void take_fix(hf_planner_t *s) {
     const hf_plan_line_t *l = &s->line;
     float mid[2];
     chord_middle(l, mid);
+    float b = edge_shift_m(s, l->kind == HF_PLAN_SEARCH ? s->p.search_speed_ms : s->p.scan_speed_ms);
+    mid[0] -= b * l->dir[0];
+    mid[1] -= b * l->dir[1];
     float at = 0.5f * (l->entry_at_ms + l->back_entry_at_ms);
     if (l->kind == HF_PLAN_CROSS || l->kind == HF_PLAN_RECROSS) {
         add_fix(s->fix_w, &s->n_fix_w, &s->drift_w, rel_along(s, mid, s->axis_w), at);
