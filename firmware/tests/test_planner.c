@@ -108,6 +108,7 @@ typedef struct {
     double err_m;    /* touchdown to head centre, truth */
     double t_s;
     uint8_t mode;
+    double head_est_m[2]; /* the planner's head estimate at the end (nav frame) */
 } result_t;
 
 static float g_drift_fraction = -1.0f; /* >= 0: overrides the default for the next fly() */
@@ -234,6 +235,8 @@ static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
     r.err_m = hypot(s->x - s->w.head_x, s->y - s->w.head_y);
     r.t_s = s->t;
     r.mode = s->cmd.mode;
+    r.head_est_m[0] = pl.head_m[0];
+    r.head_est_m[1] = pl.head_m[1];
     return r;
 }
 
@@ -297,9 +300,10 @@ static void test_drifting_estimate(void) {
 /* The edge shift (edge_lag_s): every chord middle is moved back along its line's way out by
  * edge_lag_s x speed x (zs / (zs - h) + (zs - h) / zs - 2). For the toy's 0.20 m head searched from
  * 0.28 m at 10 cm/s and edge_lag_s 0.1 that is 1.79 cm: the u lines run along -x (the fix moves
- * +x), the cross lines along +y (it moves -y), so the landing moves by (+1.79, -1.79) cm against the
- * same flight without it. Bound +-5 mm per axis: the toy's landings scatter by ~6 mm about their
- * aim (its ToF noise), and both are in the difference. */
+ * +x), the cross lines along +y (it moves -y). The toy's nav is its truth (no drift here), so the
+ * head estimate without the shift lies on the head's centre and with it (+1.79, -1.79) cm off.
+ * Bound 4 mm per axis: a chord end is found within one 30 Hz sample (3.3 mm at 10 cm/s) and the
+ * toy's ToF noise; the middle averages two. */
 static void test_edge_shift(void) {
     world_t w = course();
     hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
@@ -313,10 +317,13 @@ static void test_edge_shift(void) {
     CHECK_EQ(ra.phase, HF_PLAN_DONE);
     CHECK_EQ(rb.phase, HF_PLAN_DONE);
     double zs = 0.28, c = 0.08, shift = 0.1 * 0.1 * (zs / c + c / zs - 2.0);
-    double dx = b.x - a.x, dy = b.y - a.y;
-    CHECK(fabs(dx - shift) < 0.005);
-    CHECK(fabs(dy + shift) < 0.005);
-    printf("  edge shift %.1f mm: landing moved by (%.1f, %.1f) mm\n", shift * 1e3, dx * 1e3, dy * 1e3);
+    CHECK(fabs(ra.head_est_m[0] - w.head_x) < 0.004);
+    CHECK(fabs(ra.head_est_m[1] - w.head_y) < 0.004);
+    CHECK(fabs(rb.head_est_m[0] - (w.head_x + shift)) < 0.004);
+    CHECK(fabs(rb.head_est_m[1] - (w.head_y - shift)) < 0.004);
+    printf("  edge shift %.1f mm: estimate off the centre by (%.1f, %.1f) mm without, (%.1f, %.1f) mm with\n",
+           shift * 1e3, (ra.head_est_m[0] - w.head_x) * 1e3, (ra.head_est_m[1] - w.head_y) * 1e3,
+           (rb.head_est_m[0] - w.head_x) * 1e3, (rb.head_est_m[1] - w.head_y) * 1e3);
 }
 
 /* No flower where the prior says: the planner searches the whole region (and its retries), gives

@@ -42,7 +42,7 @@ const ParamField kParams[] = {
     PF(head_level_fraction), PF(min_reliability), PF(min_chord_m), PF(max_chord_radii),
     PF(update_period_s), PF(steer_gain), PF(arrive_m), PF(settle_tol_m), PF(settle_s),
     PF(move_timeout_s), PF(estimate_timeout_s), PF(mission_timeout_s), PF(retries),
-    PF(along_lead_fraction), PF(ramp_window_s), PF(descent_lead_per_m), PF(drift_fraction), PF(edge_lag_s),
+    PF(along_lead_fraction), PF(ramp_window_s), PF(descent_lead_per_m), PF(drift_fraction), PF(edge_lag_s), PF(runup_m),
 };
 #undef PF
 static_assert(sizeof(kParams) / sizeof(kParams[0]) * sizeof(float) == sizeof(hf_planner_params_t),

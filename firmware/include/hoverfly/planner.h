@@ -159,6 +159,7 @@ typedef struct {
     float descent_lead_per_m;     /* nav's lead along u per metre of the final descent (measured) */
     float drift_fraction;         /* of the two fixes' drift rate, this much predicts the head forward */
     float edge_lag_s;             /* nav's scale transient over the head's edges, as a time (measured) */
+    float runup_m;                /* raster lines start this far beyond the region's far edge */
 } hf_planner_params_t;
 
 typedef struct {

@@ -38,6 +38,7 @@ void hf_planner_params_default(hf_planner_params_t *p) {
     p->along_lead_fraction = 0.0f;    /* re-measured with the stiffer hoverfly gains: nav -0.3 cm (std 1-1.5) at the first line (was 0.04: +4.4 cm) */
     p->ramp_window_s = 0.3f;          /* a small head's edge slides in over ~0.25 s */
     p->descent_lead_per_m = 0.015f;   /* re-measured, stiffer gains: +1.9 / +1.8 mm (std 2.4-3.6) over 0.15 / 0.10 m (was 0.033: +5.5 / +4.2 mm) */
+    p->runup_m = 0.03f;              /* course 2 dev seeds 7/11/21/31: 114 -> 119 of 120; course 1 seeds 7/11: 60 -> 59 */
     p->edge_lag_s = 0.1f;             /* chord middles 0.4-0.7 cm (course 1) / 0.1-0.3 cm (course 2) along the way out (dev seeds) */
     p->drift_fraction = 0.0f;         /* the stiffer hoverfly gains: nav's error wanders (0.5-0.7 cm per line), no steady rate to extrapolate */
 }
@@ -450,7 +451,12 @@ static void raster_line(hf_planner_t *s) {
         d[i] = -s->axis_u[i];
     }
     line_start(s, HF_PLAN_SEARCH, c, d, s->search_half_m);
-    s->line.length_m = s->lead_m + s->search_half_m - u_end;
+    /* a run-up beyond the far edge: a small head's edge is a slide that the ramp test sees only
+     * after 0.4 s of level range at speed, so a head near the far edge needs the line to be
+     * under way before its rim */
+    for (int i = 0; i < 2; ++i) s->line.start_m[i] -= d[i] * s->p.runup_m;
+    s->line.length_m = s->lead_m + s->search_half_m - u_end + s->p.runup_m;
+    s->line.max_progress_m += s->p.runup_m;
     line_set_near_limit(s);
 }
 
