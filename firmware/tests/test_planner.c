@@ -302,8 +302,8 @@ static void test_drifting_estimate(void) {
  * 0.28 m at 10 cm/s and edge_lag_s 0.1 that is 1.79 cm: the u lines run along -x (the fix moves
  * +x), the cross lines along +y (it moves -y). The toy's nav is its truth (no drift here), so the
  * head estimate without the shift lies on the head's centre and with it (+1.79, -1.79) cm off.
- * Bound 4 mm per axis: a chord end is found within one 30 Hz sample (3.3 mm at 10 cm/s) and the
- * toy's ToF noise; the middle averages two. */
+ * Bound 5 mm per axis: a chord end is found within one 30 Hz sample (3.3 mm at 10 cm/s), plus the
+ * toy's ToF noise and the cone's partial fill at the rim (1-2 mm). */
 static void test_edge_shift(void) {
     world_t w = course();
     hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
@@ -317,10 +317,10 @@ static void test_edge_shift(void) {
     CHECK_EQ(ra.phase, HF_PLAN_DONE);
     CHECK_EQ(rb.phase, HF_PLAN_DONE);
     double zs = 0.28, c = 0.08, shift = 0.1 * 0.1 * (zs / c + c / zs - 2.0);
-    CHECK(fabs(ra.head_est_m[0] - w.head_x) < 0.004);
-    CHECK(fabs(ra.head_est_m[1] - w.head_y) < 0.004);
-    CHECK(fabs(rb.head_est_m[0] - (w.head_x + shift)) < 0.004);
-    CHECK(fabs(rb.head_est_m[1] - (w.head_y - shift)) < 0.004);
+    CHECK(fabs(ra.head_est_m[0] - w.head_x) < 0.005);
+    CHECK(fabs(ra.head_est_m[1] - w.head_y) < 0.005);
+    CHECK(fabs(rb.head_est_m[0] - (w.head_x + shift)) < 0.005);
+    CHECK(fabs(rb.head_est_m[1] - (w.head_y - shift)) < 0.005);
     printf("  edge shift %.1f mm: estimate off the centre by (%.1f, %.1f) mm without, (%.1f, %.1f) mm with\n",
            shift * 1e3, (ra.head_est_m[0] - w.head_x) * 1e3, (ra.head_est_m[1] - w.head_y) * 1e3,
            (rb.head_est_m[0] - w.head_x) * 1e3, (rb.head_est_m[1] - w.head_y) * 1e3);
