@@ -15,12 +15,14 @@
  *   head checked below) -> LAND (the commander's; the drive cut once the feet are down, as the
  *   paper's operator's kill switch) -> DONE       (FAILED: gave up, landing where it is)
  *
- * Drift: the lateral estimate drifts at a nearly constant rate proportional to the height (on
- * the twin ~4 mm/s at 0.31 m, ~1.5 mm/s at 0.10 m: a derotation rate error times the height).
- * Each chord fixes the head's coordinate along its line at a known value of the height-time
- * integral A = int alt_z dt; two fixes on the same axis (SEARCH/REFINE along u, CROSS/RECROSS
- * along w) give that axis' drift per metre-second, and the head is predicted forward in the nav
- * frame from the latest fix as A grows, through the approach and the descent.
+ * Drift: each chord fixes the head's coordinate along its line at a known value of the height-
+ * time integral A = int alt_z dt; two fixes on the same axis (SEARCH/REFINE along u,
+ * CROSS/RECROSS along w) give that axis' drift per metre-second, and the head is predicted
+ * forward from the latest fix by drift_fraction of it. With the flight software's earlier gains
+ * the estimate drifted at a steady rate proportional to the height (~4 mm/s at 0.31 m); with the
+ * current ones its error wanders instead, and drift_fraction is 0 (the latest fix holds). Each
+ * chord's middle is moved back along the line's way out by edge_lag_s x speed x (zs / (zs - h) +
+ * (zs - h) / zs - 2): nav's error gained over the head's two edges (measured, docs/planner.md).
  *
  * Finding the head relative to what the ToF sees, not the prior alone (the lateral estimate
  * drifts): the planner follows the surface elevation under the robot from the ToF steps. The
@@ -42,10 +44,10 @@
  * Small heads (2.5-3 cm, within the sensor's pulse width of the floor) often slide in over
  * ~0.25 s instead of stepping: with the height setpoint constant, a range that was level and then
  * slides by more than the step threshold within ramp_window_s is the same event as a step (the
- * ramp test, on a ring of the last HF_PLANNER_RING samples kept as integers for the M0+). Nav runs
- * ahead of the truth along the way in over the transit and during the final descent (measured
- * on the twin, docs/planner.md): the raster is shifted by along_lead_fraction x the transit, and
- * the descent aims descent_lead_per_m x the height descended further along it.
+ * ramp test, on a ring of the last HF_PLANNER_RING samples kept as integers for the M0+). Nav's
+ * lead along the way in over the transit and during the final descent (measured on the twin,
+ * docs/planner.md): the raster is shifted by along_lead_fraction x the transit (0 on the current
+ * gains), and the descent aims descent_lead_per_m x the height descended further along it.
  *
  * Environment assumptions (documented in docs/planner.md): the nav frame at take-off is the
  * prior's frame (take-off pad at the origin, heading +x); no obstacle is taller than
