@@ -87,7 +87,7 @@ def test_randomized_batch():
     """A small randomized batch per course (flower +-10 cm from the prior, layout and sensor
     seeds; hoverfly.mission.fly_batch, seeds 0..3 / 0..2 of seed 5). Bound: at least 3 of 4 and
     2 of 3 land on the head and still, and the landed runs' error RMS is under 2.5 cm. The
-    100-run rates (still air) are 96 % (course1) and 98 % (course2) with 1.37 / 1.05 cm RMS
+    100-run rates (still air) are 98 % (course1) and 98 % (course2) with 1.09 / 1.04 cm RMS
     (docs/planner.md), so a batch this small succeeds mostly, but not always: the runs are
     deterministic (seeded), so this is no coin toss, and a regression that halves the rate or
     doubles the error fails it."""
