@@ -108,11 +108,19 @@ typedef struct {
     double err_m;    /* touchdown to head centre, truth */
     double t_s;
     uint8_t mode;
+    double head_est_m[2]; /* the planner's head estimate at the end (nav frame) */
 } result_t;
+
+static float g_drift_fraction = -1.0f; /* >= 0: overrides the default for the next fly() */
+/* The toy's nav has no scale transient over the head's edges (its velocity is the truth's), so its
+ * chord middles are unbiased: edge_lag_s 0 unless a test sets it (test_edge_shift). */
+static float g_edge_lag_s = 0.0f;
 
 static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
     hf_planner_params_t pp;
     hf_planner_params_default(&pp);
+    if (g_drift_fraction >= 0.0f) pp.drift_fraction = g_drift_fraction;
+    pp.edge_lag_s = g_edge_lag_s;
     static hf_planner_t pl;
     hf_planner_init(&pl, &pp, prior);
     static hf_planner_input_t in;
@@ -227,6 +235,8 @@ static result_t fly(sim_t *s, const hf_flower_prior_t *prior, double t_max) {
     r.err_m = hypot(s->x - s->w.head_x, s->y - s->w.head_y);
     r.t_s = s->t;
     r.mode = s->cmd.mode;
+    r.head_est_m[0] = pl.head_m[0];
+    r.head_est_m[1] = pl.head_m[1];
     return r;
 }
 
@@ -258,20 +268,62 @@ static void test_lands_on_head_despite_prior_and_drift(void) {
     printf("  landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
 }
 
-/* A drifting estimate (2 mm/s along x, all mission long; the paper quotes ~5 mm/s for its
- * robot, hover_5cm on the twin drifts less) still lands on the head: bound 2 cm, the drift
- * accumulated from the refine chord to touchdown (~6 s, 1.2 cm) plus the 4 mm of the fixed case. */
+/* A steadily drifting estimate (2 mm/s along x, all mission long; the paper quotes ~5 mm/s for
+ * its robot). With the fixes' drift rate applied (drift_fraction 1, the model for a steady drift)
+ * it lands within 1 cm: the two u fixes measure the rate, and what is left is the 6 mm of the
+ * fixed case plus the rate's error over the ~10 s from the last u fix to touchdown. With the
+ * default (0: the twin's current stack has no steady rate, docs/planner.md) the latest fix holds,
+ * and the drift from the last u fix to touchdown (~10 s, 2 cm) is not corrected: bound 2.6 cm,
+ * that plus the fixed case's 6 mm. The steady-drift model must do better than without it. */
 static void test_drifting_estimate(void) {
     world_t w = course();
+    hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
     sim_t s;
     sim_init(&s, &w);
     s.drift_rate = 0.002;
+    g_drift_fraction = 1.0f;
+    result_t with_rate = fly(&s, &prior, 120.0);
+    sim_init(&s, &w);
+    s.drift_rate = 0.002;
+    g_drift_fraction = -1.0f;
+    result_t latest_fix = fly(&s, &prior, 120.0);
+    CHECK(with_rate.done && latest_fix.done);
+    CHECK_EQ(with_rate.phase, HF_PLAN_DONE);
+    CHECK_EQ(latest_fix.phase, HF_PLAN_DONE);
+    CHECK(with_rate.err_m < 0.010);
+    CHECK(latest_fix.err_m < 0.026);
+    CHECK(with_rate.err_m < latest_fix.err_m);
+    printf("  drifting estimate: landed %.1f mm (drift rate applied) / %.1f mm (latest fix) from the head centre\n",
+           with_rate.err_m * 1e3, latest_fix.err_m * 1e3);
+}
+
+/* The edge shift (edge_lag_s): every chord middle is moved back along its line's way out by
+ * edge_lag_s x speed x (zs / (zs - h) + (zs - h) / zs - 2). For the toy's 0.20 m head searched from
+ * 0.28 m at 10 cm/s and edge_lag_s 0.1 that is 1.79 cm: the u lines run along -x (the fix moves
+ * +x), the cross lines along +y (it moves -y). The toy's nav is its truth (no drift here), so the
+ * head estimate without the shift lies on the head's centre and with it (+1.79, -1.79) cm off.
+ * Bound 5 mm per axis: a chord end is found within one 30 Hz sample (3.3 mm at 10 cm/s), plus the
+ * toy's ToF noise and the cone's partial fill at the rim (1-2 mm). */
+static void test_edge_shift(void) {
+    world_t w = course();
     hf_flower_prior_t prior = {{0.90f, 0.0f, 0.20f}, 0.05f, 0.04f};
-    result_t r = fly(&s, &prior, 120.0);
-    CHECK(r.done);
-    CHECK_EQ(r.phase, HF_PLAN_DONE);
-    CHECK(r.err_m < 0.020);
-    printf("  drifting estimate: landed %.1f mm from the head centre after %.1f s\n", r.err_m * 1e3, r.t_s);
+    sim_t a, b;
+    sim_init(&a, &w);
+    result_t ra = fly(&a, &prior, 120.0);
+    sim_init(&b, &w);
+    g_edge_lag_s = 0.1f;
+    result_t rb = fly(&b, &prior, 120.0);
+    g_edge_lag_s = 0.0f;
+    CHECK_EQ(ra.phase, HF_PLAN_DONE);
+    CHECK_EQ(rb.phase, HF_PLAN_DONE);
+    double zs = 0.28, c = 0.08, shift = 0.1 * 0.1 * (zs / c + c / zs - 2.0);
+    CHECK(fabs(ra.head_est_m[0] - w.head_x) < 0.005);
+    CHECK(fabs(ra.head_est_m[1] - w.head_y) < 0.005);
+    CHECK(fabs(rb.head_est_m[0] - (w.head_x + shift)) < 0.005);
+    CHECK(fabs(rb.head_est_m[1] - (w.head_y - shift)) < 0.005);
+    printf("  edge shift %.1f mm: estimate off the centre by (%.1f, %.1f) mm without, (%.1f, %.1f) mm with\n",
+           shift * 1e3, (ra.head_est_m[0] - w.head_x) * 1e3, (ra.head_est_m[1] - w.head_y) * 1e3,
+           (rb.head_est_m[0] - w.head_x) * 1e3, (rb.head_est_m[1] - w.head_y) * 1e3);
 }
 
 /* No flower where the prior says: the planner searches the whole region (and its retries), gives
@@ -419,6 +471,7 @@ int main(void) {
     RUN_TEST(test_ramp_edge);
     RUN_TEST(test_lands_on_head_despite_prior_and_drift);
     RUN_TEST(test_drifting_estimate);
+    RUN_TEST(test_edge_shift);
     RUN_TEST(test_no_flower_gives_up);
     return hf_test_finish();
 }
