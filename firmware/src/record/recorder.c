@@ -713,62 +713,53 @@ __attribute__((noinline)) static uint8_t *code_flow(hf_recorder_t *r, uint8_t *p
     return p;
 }
 
-/* The usual tick, coded apart from the general path below (the same bytes, fewer instructions:
- * no tests for what cannot occur, and a small function's registers): the block is open, an IMU
- * sample whose time offset did not change and whose six channels are all on the count grid, the
- * tick time's residual within [-3, 3], and nothing else (no event; the caller has checked that no
- * ToF sample, flow frame or fresh command came). false, having changed nothing, on any other tick. */
-__attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, const hf_output_t *out) {
+/* The lean paths: a tick coded apart from the general path below (the same bytes, fewer
+ * instructions: no tests for what cannot occur, and a small function's registers). Both need the
+ * block open, an IMU sample whose time offset did not change and whose six channels are all on the
+ * count grid, the tick time's residual within [-3, 3], and no event; false, having changed
+ * nothing, on any other tick. `arrivals` is a constant at the two call sites below (this is
+ * inlined into each): false, the usual tick (the caller has checked that no ToF sample, flow frame
+ * or fresh command came); true, a tick with a ToF sample, a flow frame or a fresh command whose
+ * body did not change (the radio repeating its packet; the caller has compared it). */
+HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh, const hf_output_t *out,
+                                 const bool arrivals) {
     const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
     const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
     if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || (uint32_t)(dt + DT_BIAS) >= DT_ESC)
         return false;
     int32_t cnt[HF_REC_IMU_CH];
     if (imu_counts(r, in, cnt) != 0u) return false;
+    const bool tof = arrivals && in->tof_new, flow = arrivals && in->flow_new;
+    fresh = arrivals && fresh;
     const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
     const bool flow_step = (tick_work & 1u) != 0u;
     uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
-    p0[0] = (uint8_t)(F_IMU | ((uint32_t)(dt + DT_BIAS) << DT_SHIFT));
-    r->t_prev = in->t_us;
-    r->fresh_prev = 0u;
-    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, &r->escapes);
-    const uint32_t new_bytes = (uint32_t)(p - p0);
-    r->wp += new_bytes;
-    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
-    if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
-    tick_tail(r, tick_work != 0u, flow_step, false);
-    return true;
-}
-
-/* A tick that is usual but for a ToF sample, a flow frame or a fresh command whose body did not
- * change (the radio repeating its last packet; the caller has compared it): the same conditions
- * and bytes as log_usual_tick otherwise. */
-__attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
-                                                       const hf_output_t *out) {
-    const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
-    const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
-    if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || (uint32_t)(dt + DT_BIAS) >= DT_ESC)
-        return false;
-    int32_t cnt[HF_REC_IMU_CH];
-    if (imu_counts(r, in, cnt) != 0u) return false;
-    const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
-    const bool flow_step = (tick_work & 1u) != 0u;
-    uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
-    uint32_t flags = F_IMU | (in->tof_new ? F_TOF : 0u) | (in->flow_new ? F_FLOW : 0u) | (fresh ? F_FRESH : 0u);
+    const uint32_t flags = F_IMU | (tof ? F_TOF : 0u) | (flow ? F_FLOW : 0u) | (fresh ? F_FRESH : 0u);
     p0[0] = (uint8_t)(flags | ((uint32_t)(dt + DT_BIAS) << DT_SHIFT));
     r->t_prev = in->t_us;
     r->fresh_prev = fresh ? 1u : 0u;
-    uint32_t esc = r->escapes;
-    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, &esc);
-    if (in->tof_new) p = code_tof(r, p, in, &esc);
-    if (in->flow_new) p = code_flow(r, p, in, &esc);
-    r->escapes = esc;
+    uint32_t esc = r->escapes; /* (in a register where the ToF and flow coders may add to it) */
+    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, arrivals ? &esc : &r->escapes);
+    if (arrivals) {
+        if (tof) p = code_tof(r, p, in, &esc);
+        if (flow) p = code_flow(r, p, in, &esc);
+        r->escapes = esc;
+    }
     const uint32_t new_bytes = (uint32_t)(p - p0);
     r->wp += new_bytes;
     if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
-    tick_tail(r, in->tof_new || in->flow_new || tick_work != 0u, flow_step, false);
+    tick_tail(r, tof || flow || tick_work != 0u, flow_step, false);
     return true;
+}
+
+__attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, const hf_output_t *out) {
+    return log_lean_tick(r, in, false, out, false);
+}
+
+__attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
+                                                       const hf_output_t *out) {
+    return log_lean_tick(r, in, fresh, out, true);
 }
 
 /* noinline: as hf_flight_step (flight.c), between a port's two timer reads */
