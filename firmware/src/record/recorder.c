@@ -621,6 +621,33 @@ __attribute__((noinline)) static uint32_t imu_counts(const hf_recorder_t *r, con
     return rawmask;
 }
 
+/* The next block's predictor choice: the two predictors' costs of one channel a sample, the
+ * channels in turn (a sixth of the work of costing all six); a raw channel (bit in rawmask) adds
+ * nothing. Not on a flow frame's step (the flight's heaviest ticks): the callers test that. */
+HF_REC_INLINE void cost_predictors(hf_recorder_t *r, const int32_t cnt[HF_REC_IMU_CH], uint32_t hpos, uint32_t rawmask) {
+    const uint32_t k = r->bs.cost_ch;
+    if (!(rawmask & (1u << k))) {
+        const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
+        r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
+        r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
+    }
+    r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
+}
+
+/* The change of a sample's time offset from the tick (t_us - in->t_us) against the previous one:
+ * put_s8e'd after the tag when it changed, flag set in *tag_bits. */
+HF_REC_INLINE uint8_t *code_offset(uint8_t *p, uint32_t t_us, uint32_t tick_t_us, int32_t *prev, uint32_t flag,
+                                   uint32_t *tag_bits, uint32_t *esc) {
+    const int32_t off = (int32_t)(t_us - tick_t_us);
+    const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)*prev);
+    if (doff) {
+        *tag_bits |= flag;
+        p = put_s8e(p, doff, esc);
+    }
+    *prev = off;
+    return p;
+}
+
 /* A sample whose six channels are all counts: the next block's predictor costing (one channel a
  * sample, not on a flow frame's step: the flight's heaviest ticks), six residual bytes (ESC8 for a
  * residual outside [-127, 127]), then each wide residual's count (2 bytes), and the predictors'
@@ -631,13 +658,7 @@ __attribute__((noinline)) static uint8_t *code_imu_counts(hf_recorder_t *r, uint
     const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
     const bool warm = season > 0u && count >= season;
     const uint32_t use_season = warm ? r->pred_mask : 0u;
-    if (warm && !flow_step) {
-        const uint32_t k = r->bs.cost_ch;
-        const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
-        r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
-        r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
-        r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
-    }
+    if (warm && !flow_step) cost_predictors(r, cnt, hpos, 0u);
     uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
 #pragma GCC unroll 6
     for (int c = 0; c < HF_REC_IMU_CH; ++c) {
@@ -663,15 +684,9 @@ __attribute__((noinline)) static uint8_t *code_imu_counts(hf_recorder_t *r, uint
 /* A ToF sample: tag byte (TOF_*), [put_s8e offset change], u16 count or the float's 4 bytes,
  * [reliability]. Returns the next byte. */
 __attribute__((noinline)) static uint8_t *code_tof(hf_recorder_t *r, uint8_t *p, const hf_input_t *in, uint32_t *esc) {
-    const int32_t off = (int32_t)(in->tof_t_us - in->t_us);
-    const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->tof_off_prev);
     uint8_t *tag = p++;
     uint32_t t = 0u;
-    if (doff) {
-        t |= TOF_OFF;
-        p = put_s8e(p, doff, esc);
-    }
-    r->tof_off_prev = off;
+    p = code_offset(p, in->tof_t_us, in->t_us, &r->tof_off_prev, TOF_OFF, &t, esc);
     int32_t d;
     if (to_ucount(in->tof_distance_m, r->inv_tof_lsb, r->cfg.tof_lsb_m, &d)) {
         t |= TOF_COUNT;
@@ -693,15 +708,9 @@ __attribute__((noinline)) static uint8_t *code_tof(hf_recorder_t *r, uint8_t *p,
 
 /* A flow frame: tag byte (FLOW_*), [put_s8e offset change], dx and dy (put_s8e), [squal]. */
 __attribute__((noinline)) static uint8_t *code_flow(hf_recorder_t *r, uint8_t *p, const hf_input_t *in, uint32_t *esc) {
-    const int32_t off = (int32_t)(in->flow_t_us - in->t_us);
-    const int32_t doff = (int32_t)((uint32_t)off - (uint32_t)r->flow_off_prev);
     uint8_t *tag = p++;
     uint32_t t = 0u;
-    if (doff) {
-        t |= FLOW_OFF;
-        p = put_s8e(p, doff, esc);
-    }
-    r->flow_off_prev = off;
+    p = code_offset(p, in->flow_t_us, in->t_us, &r->flow_off_prev, FLOW_OFF, &t, esc);
     p = put_s8e(p, in->flow_dx, esc);
     p = put_s8e(p, in->flow_dy, esc);
     if (in->flow_squal != r->squal_prev) {
@@ -769,20 +778,15 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
     const uint8_t fresh = cmd->fresh ? 1u : 0u;
-    uint32_t cdiff[CMD_WORDS];
     uint32_t cmd_diff = 0u;
     if (fresh) {
         /* The command's body is what the flight software reads only on a fresh tick
          * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
-         * the last stored body on the other ticks (the digest proves that is all it read). */
+         * the last stored body on the other ticks (the digest proves that is all it read). Here
+         * only whether it changed (word 0: the request and its padding, not the fresh byte); the
+         * general path works out which fields. */
         cmd_diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
-        cdiff[0] = cmd_diff;
-        for (uint32_t k = 1; k < CMD_WORDS; ++k) {
-            cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
-            cmd_diff |= cdiff[k];
-        }
-        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
-        cdiff[5] &= CMD_KIND_MASK;
+        for (uint32_t k = 1; k < CMD_WORDS; ++k) cmd_diff |= cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
     }
     if (!cmd_diff && (!in->tof_new && !in->flow_new && !fresh ? log_usual_tick(r, in, out)
                                                                 : log_arrival_tick(r, in, fresh != 0u, out)))
@@ -813,7 +817,13 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
     if (fresh) flags |= F_FRESH;
-    if (cmd_diff) flags |= F_CMD;
+    uint32_t cdiff[CMD_WORDS];
+    if (cmd_diff) {
+        flags |= F_CMD;
+        for (uint32_t k = 0; k < CMD_WORDS; ++k) cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
+        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
+        cdiff[5] &= CMD_KIND_MASK;
+    }
     if (r->n_events) flags |= F_EVENT;
     if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
 
@@ -849,15 +859,7 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
             const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
             const bool warm = season > 0u && count >= season;
             const uint32_t use_season = warm ? r->pred_mask : 0u;
-            if (warm && !flow_step) {
-                const uint32_t k = r->bs.cost_ch;
-                if (!(rawmask & (1u << k))) {
-                    const int32_t d1 = cnt[k] - r->imu_last[k], ds = cnt[k] - r->hist[k][hpos];
-                    r->bs.cost_prev[k] += (uint32_t)(d1 < 0 ? -d1 : d1);
-                    r->bs.cost_season[k] += (uint32_t)(ds < 0 ? -ds : ds);
-                }
-                r->bs.cost_ch = k + 1u < HF_REC_IMU_CH ? k + 1u : 0u;
-            }
+            if (warm && !flow_step) cost_predictors(r, cnt, hpos, rawmask);
             uint32_t wide = 0u;
             *p++ = (uint8_t)rawmask;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
