@@ -137,3 +137,9 @@ def test_cost_cli_json(build):
     assert d["bit_exact_with_host"] is True
     assert set(d["stages"]) == set(m4.STAGES)
     assert d["instructions_per_tick"] >= d["mean_instructions_per_tick"] > 0
+    # the simulator's stream (a heartbeat on every tick) is measured too and counts in the worst
+    # tick: bound, the reported worst is at least its worst, and every one of its ticks had a packet
+    sc = d["simulator_stream"]
+    if "error" not in sc:
+        assert d["instructions_per_tick"] >= sc["worst"] >= sc["mean"] > 0
+        assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000

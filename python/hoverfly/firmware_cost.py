@@ -425,8 +425,9 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
                            "worst_tick": int(col[worst])}
     mark_overhead = float((stages.sum(axis=1) - total).mean())
 
+    sim_cost = simulator_stream_cost(workdir, build_dir)
     result = {
-        "instructions_per_tick": int(max(total.max(), co_best[1], short_worst[0])),
+        "instructions_per_tick": int(max(total.max(), co_best[1], short_worst[0], sim_cost.get("worst", -1))),
         "mean_instructions_per_tick": round(float(total.mean()), 1),
         "worst_tick": {"tick": worst, "tof": bool(tof[worst]), "flow": bool(flow[worst]),
                        "recorder_flush": bool(flush[worst]), "recorder_events": int(prod.rec_events[worst]),
@@ -436,6 +437,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
         "coincident_ticks": {"with_default_blocks": int(len(coincide)),
                              "max_instructions": co_best[1] if co_best[2] else None, **(co_best[2] or {})},
         "short_block_streams_worst_tick": short_worst[1],
+        "simulator_stream": sim_cost,
         "stages": stage_out,
         "stage_mark_overhead_instructions": round(mark_overhead, 1),
         "goal_instructions_per_tick": 3000,
@@ -493,6 +495,45 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
         result["recorder"]["stream"] = f"simulator {sim['experiment']} (seed {sim['seed']}, {sim['computer']})"
     result["_stage_worst"] = {name: int(stages[worst, i]) for i, name in enumerate(m4.STAGES)}
     return result
+
+
+def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hover_5cm", seed: int = 0) -> dict:
+    """Instructions per tick on the simulator's stream: the experiment flown with the C flight
+    software (onboard) on the MuJoCo plant, its sensor samples as a board's driver makes them
+    (replay.driver_grid) and its commands as the simulator sends them (a heartbeat on every tick,
+    where the plant stream's radio sends at 50 Hz: every tick then carries the recorder's compare
+    of the command), run on the M4 with the recorder. {"error": ...} where the simulator is not
+    available."""
+    try:
+        from . import experiments, replay
+        from . import firmware as fw
+
+        flight, _metrics = experiments.run(experiment, seed=seed, computer="onboard")
+        cfg = replay.recorder_config_for(flight.plant_params, flight.tick_hz)
+        mats = {"input": replay.driver_grid(flight.raw["input"], cfg), "command": np.asarray(flight.commands)}
+        cols = {}
+        for kind, mat in mats.items():
+            out, c = {}, 0
+            for name, _t, count in fw.fields(kind):
+                out[name] = mat[:, c] if count == 1 else mat[:, c:c + count]
+                c += count
+            cols[kind] = out
+        rc = m4.RecorderConfig(**{k: v for k, v in cfg.items() if k in m4.RecorderConfig.__dataclass_fields__})
+        st = m4.write_stream(Path(workdir) / "sim_stream.bin", cols["input"], cols["command"],
+                             flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
+        r = m4.run(Path(workdir) / "sim", st, image="hf_m4.elf", build_dir=build_dir)
+    except Exception as e:  # the simulator is not built, or the robot description does not load
+        return {"experiment": experiment, "error": f"{type(e).__name__}: {e}"}
+    step, rec = r.instructions(r.step_counts), r.instructions(r.rec_counts)
+    total = step + rec
+    k = int(np.argmax(total))
+    fresh = np.asarray(cols["command"]["fresh"]).astype(bool)
+    return {"experiment": experiment, "seed": seed, "ticks": int(r.n), "worst": int(total[k]),
+            "mean": round(float(total.mean()), 1),
+            "command_packets_per_tick": round(float(fresh.mean()), 3),
+            "worst_tick": {"tick": k, "flight_step": int(step[k]), "recorder": int(rec[k]),
+                           "tof": bool(cols["input"]["tof_new"][k]), "flow": bool(cols["input"]["flow_new"][k]),
+                           "recorder_events": int(r.rec_events[k])}}
 
 
 def simulator_recorder(workdir: Path, experiment: str = "hover_5cm", seed: int = 0) -> dict:
@@ -616,6 +657,10 @@ def main_cost(json_out: bool = False, chart_path: Optional[str] = None, seconds:
     print(f"bit-exact with host: {r['bit_exact_with_host']}", file=out)
     print(f"instructions per tick: worst {r['instructions_per_tick']} (tick {r['worst_tick']['tick']}), "
           f"mean {r['mean_instructions_per_tick']} (goal <= 3000)", file=out)
+    sc = r.get("simulator_stream", {})
+    if "worst" in sc:
+        print(f"  on the simulator's {sc['experiment']} stream ({sc['command_packets_per_tick']:g} command packets "
+              f"a tick): worst {sc['worst']}, mean {sc['mean']}", file=out)
     for name, v in r["stages"].items():
         print(f"  {name:<17} mean {v['mean']:7.1f}  max {v['max']:5d}  in the worst tick {v['worst_tick']:5d}", file=out)
     if r.get("cycles_bound_per_tick"):
