@@ -727,9 +727,10 @@ __attribute__((noinline)) static uint8_t *code_flow(hf_recorder_t *r, uint8_t *p
  * block open, an IMU sample whose time offset did not change and whose six channels are all on the
  * count grid, the tick time's residual within [-3, 3], and no event; false, having changed
  * nothing, on any other tick. `arrivals` is a constant at the two call sites below (this is
- * inlined into each): false, the usual tick (the caller has checked that no ToF sample, flow frame
- * or fresh command came); true, a tick with a ToF sample, a flow frame or a fresh command whose
- * body did not change (the radio repeating its packet; the caller has compared it). */
+ * inlined into each): false, the usual tick (the caller has checked that no ToF sample or flow
+ * frame came; a fresh command whose body did not change, a heartbeat, is only its flag); true, a
+ * tick with a ToF sample or a flow frame, with or without such a command (the caller has compared
+ * the body). */
 HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh, const hf_output_t *out,
                                  const bool arrivals) {
     const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
@@ -739,7 +740,6 @@ HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, bool fr
     int32_t cnt[HF_REC_IMU_CH];
     if (imu_counts(r, in, cnt) != 0u) return false;
     const bool tof = arrivals && in->tof_new, flow = arrivals && in->flow_new;
-    fresh = arrivals && fresh;
     const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
     const bool flow_step = (tick_work & 1u) != 0u;
     uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
@@ -762,8 +762,9 @@ HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, bool fr
     return true;
 }
 
-__attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, const hf_output_t *out) {
-    return log_lean_tick(r, in, false, out, false);
+__attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
+                                                     const hf_output_t *out) {
+    return log_lean_tick(r, in, fresh, out, false);
 }
 
 __attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
@@ -788,7 +789,7 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
         cmd_diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
         for (uint32_t k = 1; k < CMD_WORDS; ++k) cmd_diff |= cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
     }
-    if (!cmd_diff && (!in->tof_new && !in->flow_new && !fresh ? log_usual_tick(r, in, out)
+    if (!cmd_diff && (!in->tof_new && !in->flow_new ? log_usual_tick(r, in, fresh != 0u, out)
                                                                 : log_arrival_tick(r, in, fresh != 0u, out)))
         return;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
