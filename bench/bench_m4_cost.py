@@ -70,14 +70,14 @@ def main() -> int:
         print(f"worst tick of the {sw['block_ticks']}-tick-block stream: {sw['instructions']} (tick {sw['tick']}, "
               f"step {sw['flight_step']}, recorder {sw['recorder']}, ToF {sw['tof']}, flow {sw['flow']}, "
               f"recorder events {sw['recorder_events']})")
-    sc = r.get("simulator_stream", {})
-    if "worst" in sc:
-        t = sc["worst_tick"]
-        print(f"simulator's {sc['experiment']} stream ({sc['ticks']} ticks, {sc['command_packets_per_tick']:g} command "
-              f"packets a tick): worst {sc['worst']} (tick {t['tick']}, step {t['flight_step']}, recorder "
-              f"{t['recorder']}), mean {sc['mean']}")
-    elif sc:
-        print(f"simulator's stream: not measured ({sc.get('error')})")
+    for name, sc in r.get("simulator_streams", {}).items():
+        if "worst" in sc:
+            t = sc["worst_tick"]
+            print(f"simulator's {name} stream ({sc['ticks']} ticks, {sc['command_packets_per_tick']:g} command packets "
+                  f"a tick): worst {sc['worst']} (tick {t['tick']}, step {t['flight_step']}, recorder "
+                  f"{t['recorder']}, events {t['recorder_events']}), mean {sc['mean']}")
+        else:
+            print(f"simulator's {name} stream: not measured ({sc.get('error')})")
     print(f"{'stage':<18}{'mean':>8}{'max':>7}{'worst tick':>12}")
     for name, v in r["stages"].items():
         print(f"{name:<18}{v['mean']:>8.1f}{v['max']:>7}{v['worst_tick']:>12}")

@@ -139,7 +139,8 @@ def test_cost_cli_json(build):
     assert d["instructions_per_tick"] >= d["mean_instructions_per_tick"] > 0
     # the simulator's stream (a heartbeat on every tick) is measured too and counts in the worst
     # tick: bound, the reported worst is at least its worst, and every one of its ticks had a packet
-    sc = d["simulator_stream"]
-    if "error" not in sc:
-        assert d["instructions_per_tick"] >= sc["worst"] >= sc["mean"] > 0
-        assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000
+    assert set(d["simulator_streams"]) == set(firmware_cost.SIM_COST_EXPERIMENTS)
+    for sc in d["simulator_streams"].values():
+        if "error" not in sc:
+            assert d["instructions_per_tick"] >= d["simulator_stream"]["worst"] >= sc["worst"] >= sc["mean"] > 0
+            assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000

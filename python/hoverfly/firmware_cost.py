@@ -425,7 +425,9 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
                            "worst_tick": int(col[worst])}
     mark_overhead = float((stages.sum(axis=1) - total).mean())
 
-    sim_cost = simulator_stream_cost(workdir, build_dir)
+    sim_costs = {name: simulator_stream_cost(workdir, build_dir, name) for name in SIM_COST_EXPERIMENTS}
+    measured = [c for c in sim_costs.values() if "worst" in c]
+    sim_cost = max(measured, key=lambda c: c["worst"]) if measured else next(iter(sim_costs.values()))
     result = {
         "instructions_per_tick": int(max(total.max(), co_best[1], short_worst[0], sim_cost.get("worst", -1))),
         "mean_instructions_per_tick": round(float(total.mean()), 1),
@@ -437,7 +439,8 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
         "coincident_ticks": {"with_default_blocks": int(len(coincide)),
                              "max_instructions": co_best[1] if co_best[2] else None, **(co_best[2] or {})},
         "short_block_streams_worst_tick": short_worst[1],
-        "simulator_stream": sim_cost,
+        "simulator_stream": sim_cost,  # the worst of simulator_streams
+        "simulator_streams": sim_costs,
         "stages": stage_out,
         "stage_mark_overhead_instructions": round(mark_overhead, 1),
         "goal_instructions_per_tick": 3000,
@@ -497,6 +500,11 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
     return result
 
 
+# the simulator's flights whose streams are measured: a hover and the three that move (a goto's
+# steps, a figure eight, a circle with yaw: the commander's trajectories and their requests)
+SIM_COST_EXPERIMENTS = ("hover_5cm", "setpoint_40cm", "figure8", "circle")
+
+
 def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hover_5cm", seed: int = 0) -> dict:
     """Instructions per tick on the simulator's stream: the experiment flown with the C flight
     software (onboard) on the MuJoCo plant, its sensor samples as a board's driver makes them
@@ -519,9 +527,9 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
                 c += count
             cols[kind] = out
         rc = m4.RecorderConfig(**{k: v for k, v in cfg.items() if k in m4.RecorderConfig.__dataclass_fields__})
-        st = m4.write_stream(Path(workdir) / "sim_stream.bin", cols["input"], cols["command"],
+        st = m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", cols["input"], cols["command"],
                              flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
-        r = m4.run(Path(workdir) / "sim", st, image="hf_m4.elf", build_dir=build_dir)
+        r = m4.run(Path(workdir) / f"sim_{experiment}", st, image="hf_m4.elf", build_dir=build_dir)
     except Exception as e:  # the simulator is not built, or the robot description does not load
         return {"experiment": experiment, "error": f"{type(e).__name__}: {e}"}
     step, rec = r.instructions(r.step_counts), r.instructions(r.rec_counts)
@@ -657,10 +665,10 @@ def main_cost(json_out: bool = False, chart_path: Optional[str] = None, seconds:
     print(f"bit-exact with host: {r['bit_exact_with_host']}", file=out)
     print(f"instructions per tick: worst {r['instructions_per_tick']} (tick {r['worst_tick']['tick']}), "
           f"mean {r['mean_instructions_per_tick']} (goal <= 3000)", file=out)
-    sc = r.get("simulator_stream", {})
-    if "worst" in sc:
-        print(f"  on the simulator's {sc['experiment']} stream ({sc['command_packets_per_tick']:g} command packets "
-              f"a tick): worst {sc['worst']}, mean {sc['mean']}", file=out)
+    for name, sc in r.get("simulator_streams", {}).items():
+        if "worst" in sc:
+            print(f"  on the simulator's {name} stream ({sc['command_packets_per_tick']:g} command packets a tick): "
+                  f"worst {sc['worst']}, mean {sc['mean']}", file=out)
     for name, v in r["stages"].items():
         print(f"  {name:<17} mean {v['mean']:7.1f}  max {v['max']:5d}  in the worst tick {v['worst_tick']:5d}", file=out)
     if r.get("cycles_bound_per_tick"):
