@@ -188,10 +188,11 @@ static void traj_setpoint(hf_commander_t *s) {
     float phi, dphi, ddphi;
     ramped_phase(t, 2.0f * HF_PI / period, s->p.ramp_s, &phi, &dphi, &ddphi);
     s->traj_phase = phi;
-    float sn, cs, s2, c2;
+    float sn, cs;
     hf_sincosf(phi, &sn, &cs);
-    hf_sincosf(2.0f * phi, &s2, &c2);
     if (c->traj_kind == HF_TRAJ_FIGURE8) {
+        float s2, c2; /* the figure eight's vertical: twice the phase (the circle has no use for it) */
+        hf_sincosf(2.0f * phi, &s2, &c2);
         float hw = 0.5f * c->traj_b_m[0], hh = 0.5f * c->traj_b_m[2];
         sp->pos_m[0] = A[0] + hw * sn;
         sp->pos_m[1] = A[1];
