@@ -508,12 +508,9 @@ _Static_assert(sizeof(hf_command_t) == 19u * 4u && offsetof(hf_command_t, reques
 #define CMD_REQUEST_MASK 0x0000FF00u /* word 0: request */
 #define CMD_KIND_MASK 0x000000FFu    /* word 5: traj_kind */
 
-/* The fields that changed (word XORs d, masked): a 19-bit mask in 3 bytes, then each changed
- * field, 1 byte for the u8s, 4 for the floats (replay.py decodes it). */
-static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *c, const uint32_t d[CMD_WORDS]) {
-    uint32_t mask = 0u;
-    for (uint32_t k = 0; k < CMD_WORDS; ++k)
-        if (d[k]) mask |= 1u << k; /* d[0] and d[5] are masked to their u8 field already */
+/* The fields that changed (mask: bit k, field k's word; command_mask): a 19-bit mask in 3 bytes,
+ * then each changed field, 1 byte for the u8s, 4 for the floats (replay.py decodes it). */
+static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *c, uint32_t mask) {
     put_u16(p, mask);
     p[2] = (uint8_t)(mask >> 16);
     p += 3;
@@ -528,8 +525,22 @@ static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *
             p += 4;
         }
     }
-    r->bs.cmd_prev = *c;
+    copy_words(&r->bs.cmd_prev, c, CMD_WORDS); /* all its bytes, as an assignment copied them */
     return p;
+}
+
+/* Which fields of c differ from the block's previous command: bit k for word k, words 0 and 5
+ * masked to their u8 field (the padding is not a field); one pass, unrolled. */
+static uint32_t command_mask(const hf_recorder_t *r, const hf_command_t *c) {
+    uint32_t mask = 0u;
+#pragma GCC unroll 18
+    for (uint32_t k = 0; k < CMD_WORDS; ++k) {
+        uint32_t d = cmd_word(c, k) ^ cmd_word(&r->bs.cmd_prev, k);
+        if (k == 0u) d &= CMD_REQUEST_MASK;
+        if (k == 5u) d &= CMD_KIND_MASK;
+        mask |= (uint32_t)(d != 0u) << k;
+    }
+    return mask;
 }
 
 static uint32_t dg(uint32_t h, uint32_t w) { return h * DIGEST_MUL + w; }
@@ -818,12 +829,10 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
     if (fresh) flags |= F_FRESH;
-    uint32_t cdiff[CMD_WORDS];
+    uint32_t cmask = 0u;
     if (cmd_diff) {
         flags |= F_CMD;
-        for (uint32_t k = 0; k < CMD_WORDS; ++k) cdiff[k] = cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
-        cdiff[0] &= CMD_REQUEST_MASK; /* the fields' bits only (the padding is not a field) */
-        cdiff[5] &= CMD_KIND_MASK;
+        cmask = command_mask(r, cmd);
     }
     if (r->n_events) flags |= F_EVENT;
     if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
@@ -896,7 +905,7 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     if (in->tof_new) p = code_tof(r, p, in, &esc);
     if (in->flow_new) p = code_flow(r, p, in, &esc);
 
-    if (flags & F_CMD) p = write_command(r, p, cmd, cdiff);
+    if (flags & F_CMD) p = write_command(r, p, cmd, cmask);
 
     if (flags & F_EVENT) {
         *p++ = (uint8_t)(r->n_events - 1u);
