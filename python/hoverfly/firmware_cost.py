@@ -663,8 +663,11 @@ def main_cost(json_out: bool = False, chart_path: Optional[str] = None, seconds:
         out.write("\n")
         return 0
     print(f"bit-exact with host: {r['bit_exact_with_host']}", file=out)
-    print(f"instructions per tick: worst {r['instructions_per_tick']} (tick {r['worst_tick']['tick']}), "
-          f"mean {r['mean_instructions_per_tick']} (goal <= 3000)", file=out)
+    sw = r.get("simulator_stream", {})
+    where = (f"the simulator's {sw['experiment']} stream, tick {sw['worst_tick']['tick']}"
+             if sw.get("worst") == r["instructions_per_tick"] else f"the plant streams, tick {r['worst_tick']['tick']}")
+    print(f"instructions per tick: worst {r['instructions_per_tick']} ({where}), "
+          f"mean {r['mean_instructions_per_tick']} on the plant stream (goal <= 3000)", file=out)
     for name, sc in r.get("simulator_streams", {}).items():
         if "worst" in sc:
             print(f"  on the simulator's {name} stream ({sc['command_packets_per_tick']:g} command packets a tick): "
