@@ -144,3 +144,4 @@ def test_cost_cli_json(build):
         if "error" not in sc:
             assert d["instructions_per_tick"] >= d["simulator_stream"]["worst"] >= sc["worst"] >= sc["mean"] > 0
             assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000
+            assert sc["outputs_bit_exact_with_host"] is True

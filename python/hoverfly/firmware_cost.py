@@ -467,7 +467,8 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
                            "libm_symbols": check_no_libm(build_dir / "hf_m4_min.elf"),
                            "instructions_in_image": disasm_counts(build_dir / "hf_m4_min.elf"),
                            "goals": {"flash_bytes": 32 * 1024, "static_ram_bytes": 16 * 1024}}
-    result["bit_exact_with_host"] = not diffs and prof_same
+    result["bit_exact_with_host"] = not diffs and prof_same and all(
+        c.get("outputs_bit_exact_with_host", True) for c in sim_costs.values())
     if diffs:
         result["first_differences"] = [[f, t, str(a), str(b), n] for f, t, a, b, n in diffs[:10]]
 
@@ -530,6 +531,7 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
         st = m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", cols["input"], cols["command"],
                              flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
         r = m4.run(Path(workdir) / f"sim_{experiment}", st, image="hf_m4.elf", build_dir=build_dir)
+        same = not m4.compare(r, m4.host_run(st, record=[]))  # every output, bit for bit
     except Exception as e:  # the simulator is not built, or the robot description does not load
         return {"experiment": experiment, "error": f"{type(e).__name__}: {e}"}
     step, rec = r.instructions(r.step_counts), r.instructions(r.rec_counts)
@@ -538,7 +540,7 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
     fresh = np.asarray(cols["command"]["fresh"]).astype(bool)
     return {"experiment": experiment, "seed": seed, "ticks": int(r.n), "worst": int(total[k]),
             "mean": round(float(total.mean()), 1),
-            "command_packets_per_tick": round(float(fresh.mean()), 3),
+            "command_packets_per_tick": round(float(fresh.mean()), 3), "outputs_bit_exact_with_host": same,
             "worst_tick": {"tick": k, "flight_step": int(step[k]), "recorder": int(rec[k]),
                            "tof": bool(cols["input"]["tof_new"][k]), "flow": bool(cols["input"]["flow_new"][k]),
                            "recorder_events": int(r.rec_events[k])}}
