@@ -5,10 +5,11 @@ Skipped with a message when arm-none-eabi-gcc / newlib / qemu-system-arm are not
 (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm).
 
 The stream is a closed-loop flight on the C test plant (take-off, hover, a 5 cm move, landing, with
-sensor noise and flapping vibration; firmware/ports/cortex-m4/host/plant_stream.c; the MuJoCo
-simulator's streams take its place when they land) and an open-loop synthetic one
-(hoverfly.streams). "Identical" means: every output field and every field of hf_flight_t, on every
-tick, compared as float32 bit patterns (integers as values).
+sensor noise and flapping vibration; firmware/ports/cortex-m4/host/plant_stream.c) and an open-loop
+synthetic one (hoverfly.streams). "Identical" means: every output field and every field of
+hf_flight_t, on every tick, compared as float32 bit patterns (integers as values). The cost
+command also runs four of the MuJoCo simulator's flights and compares their outputs
+(test_cost_cli_json).
 
 The footprint assertions are deterministic: sizes of a linked image for a given compiler.
 Instruction counts are deterministic too (QEMU -icount counts executed instructions), but they
@@ -141,7 +142,7 @@ def test_cost_cli_json(build):
     # tick: bound, the reported worst is at least its worst, and every one of its ticks had a packet
     assert set(d["simulator_streams"]) == set(firmware_cost.SIM_COST_EXPERIMENTS)
     for sc in d["simulator_streams"].values():
-        if "error" not in sc:
-            assert d["instructions_per_tick"] >= d["simulator_stream"]["worst"] >= sc["worst"] >= sc["mean"] > 0
-            assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000
-            assert sc["outputs_bit_exact_with_host"] is True
+        assert "error" not in sc, sc  # the simulator is part of the build: each stream is measured
+        assert d["instructions_per_tick"] >= d["simulator_stream"]["worst"] >= sc["worst"] >= sc["mean"] > 0
+        assert sc["command_packets_per_tick"] == 1.0 and sc["ticks"] > 1000
+        assert sc["outputs_bit_exact_with_host"] is True

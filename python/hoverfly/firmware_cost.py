@@ -519,16 +519,11 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
 
         flight, _metrics = experiments.run(experiment, seed=seed, computer="onboard")
         cfg = replay.recorder_config_for(flight.plant_params, flight.tick_hz)
-        mats = {"input": replay.driver_grid(flight.raw["input"], cfg), "command": np.asarray(flight.commands)}
-        cols = {}
-        for kind, mat in mats.items():
-            out, c = {}, 0
-            for name, _t, count in fw.fields(kind):
-                out[name] = mat[:, c] if count == 1 else mat[:, c:c + count]
-                c += count
-            cols[kind] = out
+        # the matrices' columns by name ("field" / "field[i]"), as write_stream takes them
+        inputs = dict(zip(fw.input_columns(), replay.driver_grid(flight.raw["input"], cfg).T))
+        commands = dict(zip(fw.command_columns(), np.asarray(flight.commands).T))
         rc = m4.RecorderConfig(**{k: v for k, v in cfg.items() if k in m4.RecorderConfig.__dataclass_fields__})
-        st = m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", cols["input"], cols["command"],
+        st = m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", inputs, commands,
                              flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
         r = m4.run(Path(workdir) / f"sim_{experiment}", st, image="hf_m4.elf", build_dir=build_dir)
         same = not m4.compare(r, m4.host_run(st, record=[]))  # every output, bit for bit
@@ -537,12 +532,12 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
     step, rec = r.instructions(r.step_counts), r.instructions(r.rec_counts)
     total = step + rec
     k = int(np.argmax(total))
-    fresh = np.asarray(cols["command"]["fresh"]).astype(bool)
+    fresh = st.commands["fresh"].astype(bool)
     return {"experiment": experiment, "seed": seed, "ticks": int(r.n), "worst": int(total[k]),
             "mean": round(float(total.mean()), 1),
             "command_packets_per_tick": round(float(fresh.mean()), 3), "outputs_bit_exact_with_host": same,
             "worst_tick": {"tick": k, "flight_step": int(step[k]), "recorder": int(rec[k]),
-                           "tof": bool(cols["input"]["tof_new"][k]), "flow": bool(cols["input"]["flow_new"][k]),
+                           "tof": bool(st.inputs["tof_new"][k]), "flow": bool(st.inputs["flow_new"][k]),
                            "recorder_events": int(r.rec_events[k])}}
 
 
