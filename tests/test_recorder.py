@@ -126,17 +126,17 @@ def test_corrupted_block_stops_there(flight, tmp_path):
 
 
 def test_an_older_format_version_stops_there(flight):
-    """Version 3 (recorder.h HF_REC_VERSION): byte-aligned tick coding instead of version 2's adaptive
-    Rice codes, so a block of version 2 must not be decoded as this version: decoding stops at it,
-    with the version in the one line, having kept exactly the blocks before it."""
+    """Version 4 (recorder.h HF_REC_VERSION): a data block's state header carries the last command
+    (76 bytes more than version 3's), so a block of version 3 must not be decoded as this version:
+    decoding stops at it, with the version in the one line, having kept exactly the blocks before it."""
     _s, path = flight
     raw = bytearray(path.read_bytes())
     d = replay.decode(bytes(raw))
-    assert replay.VERSION == 3 and all(raw[b.offset + 3] == 3 for b in d.blocks)
+    assert replay.VERSION == 4 and all(raw[b.offset + 3] == 4 for b in d.blocks)
     blk = d.data_blocks[3]
-    raw[blk.offset + 3] = 2  # the header's version byte (word 0, bits 24..31)
+    raw[blk.offset + 3] = 3  # the header's version byte (word 0, bits 24..31)
     db = replay.decode(bytes(raw))
-    assert db.stop.startswith(f"stopped at byte {blk.offset}") and "version 2" in db.stop
+    assert db.stop.startswith(f"stopped at byte {blk.offset}") and "version 3" in db.stop
     assert db.n == sum(b.n_ticks for b in d.data_blocks[:3])
 
 
@@ -155,8 +155,8 @@ def _with_n_ticks(raw: bytes, blk, n_ticks: int) -> bytes:
 
 
 def test_a_block_decodes_exactly_its_bytes(flight):
-    """Format v3 has no per-block bit count: the decoder reads n_ticks ticks and then must stand at
-    the block's zero padding (fewer than 4 bytes). A block whose header claims one tick more or one
+    """The format has no per-block byte count of the ticks: the decoder reads n_ticks ticks and then
+    must stand at the block's zero padding (fewer than 4 bytes; no tick starts with a zero byte). A block whose header claims one tick more or one
     less (CRC made valid, so only the byte accounting can catch it) stops decoding there with the
     reason, keeping exactly the blocks before it (bound: 0 ticks of the bad block decoded)."""
     _s, path = flight
@@ -165,7 +165,9 @@ def test_a_block_decodes_exactly_its_bytes(flight):
     blk = d.data_blocks[3]
     before = sum(b.n_ticks for b in d.data_blocks[:3])
     more = replay.decode(_with_n_ticks(raw, blk, blk.n_ticks + 1))
-    assert more.stop.startswith(f"stopped at byte {blk.offset}") and "inside a tick" in more.stop
+    # (the extra tick runs out of bytes, or starts on the zero padding, which no tick does)
+    assert more.stop.startswith(f"stopped at byte {blk.offset}") and (
+        "inside a tick" in more.stop or "starts with a zero byte" in more.stop)
     assert more.n == before
     less = replay.decode(_with_n_ticks(raw, blk, blk.n_ticks - 1))
     assert less.stop.startswith(f"stopped at byte {blk.offset}") and "zero padding" in less.stop
@@ -217,7 +219,10 @@ def test_ring_wrap_restarts_from_a_snapshot(tools, tmp_path):
     assert d.first_tick + d.n == s.n
     rp = replay.verify_digests(replay.replay(d))
     assert rp.from_snapshot and rp.start_tick > d.first_tick
-    assert rp.digest_checked >= 3 and rp.digest_failed == []
+    # every block from the restart on is checked (a snapshot is copied a few ticks after the close
+    # that reserved it: the block it lies in is only partly re-run, and not checked)
+    after = [b for b in d.data_blocks if b.first_tick >= rp.start_tick]
+    assert len(after) >= 2 and rp.digest_checked == len(after) and rp.digest_failed == []
     m4.plant_stream(tmp_path / "s2.bin", seconds=12, ring_bytes=30000, snapshot_every=0, record=tmp_path / "w2.bin")
     with pytest.raises(replay.DumpError, match="no snapshot"):
         replay.replay(replay.decode(tmp_path / "w2.bin"))
@@ -243,7 +248,10 @@ def test_off_grid_inputs_round_trip(tools, tmp_path):
 
 
 def test_bytes_per_tick_goal(tools, tmp_path):
-    s = m4.plant_stream(tmp_path / "long.bin", seconds=40, vibration=1.0, record=tmp_path / "long_rec.bin")
+    """The issue's goal: at least 30 s of 480 Hz flight in 200 KB (bound 30 s, i.e. 14.2 bytes a
+    tick). A 36 s flight (measured: 10.8 bytes a tick, ~39 s in 200 KB) must fit whole in the
+    default 200 KB ring, no block evicted."""
+    s = m4.plant_stream(tmp_path / "long.bin", seconds=36, vibration=1.0, record=tmp_path / "long_rec.bin")
     d = replay.decode(tmp_path / "long_rec.bin")
     assert d.stop is None and d.n == s.n
     params_block = len(d.blocks[0].payload) + 16

@@ -1,9 +1,11 @@
-"""The flight software's bounded work per tick (flight.c, docs/firmware-port.md): a flow frame is
-processed in two steps on the ticks after it arrives, a ToF sample on a tick without a flow step,
-at most one of them a tick, each within a bounded wait. Checked through the binding's state
-(tick_work, flow_stage) on the synthetic take-off/hover/landing stream of both stacks (flow at
-100 Hz, ToF at ~30 Hz, IMU at 480 Hz: free ticks come often, so no wait limit is reached). The
-twin runs the same schedule (tests/test_twin.py compares these fields exactly)."""
+"""The flight software's bounded work per tick (flight.c, docs/firmware-port.md). The paper stack:
+a flow frame is processed in two steps on the ticks after it arrives, a ToF sample on a tick
+without a flow step, at most one of them a tick, each within a bounded wait. The hoverfly stack's
+budgeted schedule (outer_ticks 10): one item a tick (a flow frame's three steps, a ToF sample, a
+request, the commander, the position controller), each within a bounded wait. Checked through
+the binding's state (tick_work, flow_stage) on the synthetic take-off/hover/landing stream (flow
+at 100 Hz, ToF at ~30 Hz, IMU at 480 Hz, a command packet on every tick). The twin runs the same
+schedule (tests/test_twin.py compares these fields exactly)."""
 from __future__ import annotations
 
 import numpy as np
@@ -13,9 +15,10 @@ fw = pytest.importorskip("hoverfly.firmware")  # the compiled binding (make buil
 from hoverfly import streams  # noqa: E402
 
 TOF_MAX_WAIT = 4  # flight.c HF_TOF_MAX_WAIT: after this many ticks a ToF sample runs on any tick
+WORK_FLOW, WORK_TOF, WORK_COMMANDER, WORK_POSITION, WORK_REQUEST = 1, 2, 4, 8, 16  # flight.h HF_WORK_*
 
 
-@pytest.fixture(scope="module", params=["hoverfly", "paper"])
+@pytest.fixture(scope="module", params=["paper"])
 def run(request):
     params = fw.default_params(request.param)
     s = streams.takeoff_hover_land(0, params=params)
@@ -67,3 +70,57 @@ def test_every_flow_frame_is_done_three_ticks_after_it_arrives(run):
         steps.append(int(np.sum(work[a + 1:b] & 1)))
     assert set(steps) <= {1, 2}
     assert steps.count(2) > 0.5 * len(steps)
+
+
+# --- the hoverfly stack's budgeted schedule ---------------------------------------------------
+
+@pytest.fixture(scope="module", params=[0, 1])
+def budgeted(request):
+    params = fw.default_params("hoverfly")
+    assert params["outer_ticks"] == 10.0
+    s = streams.takeoff_hover_land(request.param, params=params)
+    c = fw.Flight(params).run(s.inputs, s.commands, ["tick_work", "flow_stage"])
+    return s, c
+
+
+def test_budgeted_one_item_a_tick(budgeted):
+    """tick_work is one item or none (plan_item returns one; bound: no tick with two bits)."""
+    _s, c = budgeted
+    assert set(np.unique(c["tick_work"]).tolist()) <= {0, WORK_FLOW, WORK_TOF, WORK_COMMANDER, WORK_POSITION,
+                                                      WORK_REQUEST}
+
+
+def test_budgeted_flow_frames_take_three_steps_and_end_before_the_next(budgeted):
+    """A measured frame's three steps (the gyro integral on its arrival tick or the next, the
+    measurement, the lateral update) are done three ticks after it arrives (flight.c: the integral
+    runs at the latest on the tick after, each later step after HF_WAIT_FLOW (1) tick, plus up to 2
+    after changed commands; frames are >= 4 ticks apart, and a frame arriving with its predecessor's
+    update still to do has that as its arrival tick's item). Between two arrivals: 3 steps, or 1
+    (the integral alone: no window yet, or on the ground)."""
+    s, c = budgeted
+    stage, work = c["flow_stage"].astype(int), c["tick_work"].astype(int)
+    arrivals = np.flatnonzero(s.inputs["flow_new"])
+    assert np.min(np.diff(arrivals)) >= 4
+    steps = []
+    for a, b in zip(arrivals[:-1], arrivals[1:]):
+        assert stage[a + 3] == 0, f"frame of tick {a} still in flight 3 ticks later"
+        steps.append(int(np.sum(work[a:b] == WORK_FLOW)))
+    assert set(steps) <= {1, 3}
+    assert steps.count(3) > 0.7 * len(steps)
+
+
+def test_budgeted_tof_and_outer_loop_waits_are_bounded(budgeted):
+    """A ToF sample runs within HF_WAIT_TOF (4) ticks plus 2 after changed commands plus the
+    forced items ahead of it (a flow frame's 3 steps): 9 ticks (measured: at most 5). The
+    commander runs every outer_ticks (10) ticks, late by at most HF_WAIT_OUTER (3) + 2 + 3 = 8
+    (measured: 10 to 16); the position controller after it, within the same bounds (measured:
+    intervals up to 19, at most 10 + 2 x 8)."""
+    s, c = budgeted
+    work = c["tick_work"].astype(int)
+    for k in np.flatnonzero(s.inputs["tof_new"]):
+        done = np.flatnonzero(work[k:k + 10] == WORK_TOF)
+        assert len(done) and done[0] <= 9, f"ToF sample of tick {k}"
+    cm = np.flatnonzero(work == WORK_COMMANDER)
+    assert len(cm) > 100 and np.diff(cm).min() >= 10 and np.diff(cm).max() <= 10 + 8
+    po = np.flatnonzero(work == WORK_POSITION)
+    assert len(po) > 100 and np.diff(po).max() <= 10 + 2 * 8

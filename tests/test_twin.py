@@ -118,6 +118,12 @@ def violations(c: dict, r: dict, scale: float = 1.0) -> list[str]:
     return bad
 
 
+# flight.c plan_item: a latched request runs within HF_WAIT_REQUEST (2) ticks plus one for each
+# changed command in a row (up to 2: the request and its clearing), behind the items that waited
+# their own limit first (a flow frame's three steps, the commander): at most 8 ticks, 17 ms
+REQUEST_WAIT_MAX = 2 + 2 + 3 + 1
+
+
 @pytest.fixture(scope="module")
 def runs():
     """(stack, seed) -> (streams, params, C run, twin run), computed once."""
@@ -143,7 +149,10 @@ def test_twin_agrees_with_c(runs, stack, seed):
     # the scenario went through the whole state machine: DISARMED, TAKEOFF, FLYING, LANDING, LANDED
     changes = np.nonzero(np.diff(c["mode"]))[0] + 1
     assert [int(c["mode"][k]) for k in changes] == [1, 2, 3, 4]
-    assert changes[0] == s.truth["takeoff_tick"] and changes[2] == s.truth["land_tick"]
+    # on the request's tick, or (the budgeted schedule latches a request for a tick with room)
+    # within its bounded wait (REQUEST_WAIT_MAX)
+    lag = REQUEST_WAIT_MAX if stack == "hoverfly" else 0
+    assert 0 <= changes[0] - s.truth["takeoff_tick"] <= lag and 0 <= changes[2] - s.truth["land_tick"] <= lag
     # ... and the filters worked on real data: hundreds of accepted ToF and flow samples
     assert c["alt.accepted"][-1] > 100 and c["lat.accepted"][-1] > 300
     assert not np.any(c["fault"])

@@ -22,6 +22,10 @@
 /* busy ticks a flow frame's steps wait at most (both together: 10 ms between frames at 100 Hz
  * leave ~5 ticks for its arrival and two steps) */
 #define HF_FLOW_MAX_WAIT 1u
+/* ticks the outer loop waits at most for a tick without other work, past its period */
+#define HF_OUTER_MAX_WAIT 4u
+/* ticks a latched command's request waits at most for a tick of its own */
+#define HF_REQ_MAX_WAIT 2u
 
 HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
@@ -40,6 +44,7 @@ HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     p->safety.max_tilt_rad = 1.0f;          /* ~57 deg: well past any commanded tilt (20 deg) */
     p->safety.max_dt_s = 0.01f;
     p->safety.thrust_min_airborne = 0.9f;
+    p->outer_ticks = 1.0f;                  /* the paper: the whole controller at 480 Hz */
 
     if (stack == HF_STACK_HOVERFLY) {
         /* attitude: online bias trim, vibration-filtered accelerometer averaged in the world frame
@@ -83,12 +88,24 @@ HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         p->lateral.bias_noise_ms2 = 0.03f;
         p->lateral.p0_bias_ms2 = 0.3f;
         p->lateral.max_bias_ms2 = 1.0f;      /* ~6 deg: beyond any plausible board tilt */
+        /* the covariance propagated once before each flow update, over the time since, not on
+         * every tick (~100 instructions a tick; the same process noise, the damping over the sum) */
+        p->lateral.cov_lazy = 1.0f;
         /* position integral: what rejects the real robot's slow lateral disturbance (the trim
          * tilt it flies with until the integral has learned it). Tuned on hover_5cm only (seeds
          * 0-4, lateral RMS 1.48 / 0.95 / 0.70 / 0.59 / 0.59 / 0.60 cm at ki 3 / 6 / 10 / 15 / 20 /
          * 30): the smallest gain on the plateau, kp / ki = 0.8 s, well inside the Routh bound
          * kp kd = 72 > ki */
         p->position.ki_xy = 15.0f;
+        /* the commander and the position controller at 48 Hz, on ticks with room (the budgeted
+         * schedule, below; between its runs the thrust follows the attitude, see
+         * hf_position_control_thrust): the position loop's bandwidth is ~1 Hz (kp_xy 12 /s^2;
+         * the vertical loop's kd_z 14 /s), and a 21 ms hold lags 2 Hz by 7 deg, while the
+         * attitude loop stays at 480 Hz. It is what brings the worst tick under 3,000
+         * instructions (docs/firmware-port.md, the tenth round: at 80 Hz a flow frame's three
+         * steps and the outer loop's two fill the ticks, too few are left for the recorder's
+         * block close; at 40 Hz the autonomous landings crash more often) */
+        p->outer_ticks = 10.0f;
     }
 }
 
@@ -110,6 +127,8 @@ HF_COLD bool hf_flight_init(hf_flight_t *f, const hf_flight_params_t *p) {
     f->cos_max_tilt = hf_cosf(p->safety.max_tilt_rad);
     f->q_trim = hf_q_from_euler(p->cal.trim_roll_rad, p->cal.trim_pitch_rad, 0.0f);
     f->q_thrust = f->q_trim;
+    f->outer_every = (uint8_t)(p->outer_ticks >= 2.0f ? (p->outer_ticks < 16.0f ? (uint32_t)p->outer_ticks : 16u) : 1u);
+    f->cmd.deferred = f->outer_every > 1u;
     bool ok = hf_allocate_init(&f->alloc, &p->allocate);
     if (!ok) f->fault = HF_FAULT_ALLOCATION;
     return ok;
@@ -125,11 +144,12 @@ HF_COLD __attribute__((noinline)) static void reinit_estimators(hf_flight_t *f) 
     f->flow_stage = 0u;
 }
 
-/* A flow frame is processed in two steps on consecutive ticks (the bounded work per tick,
- * docs/firmware-port.md). 1: on its arrival tick (the next one when a ToF sample arrived too),
- * the window since the previous frame and the gyro integral over it (shifted by the latency):
- * both from the frames' own time stamps. 2: on the tick after, the measurement and the lateral
- * update, with that tick's attitude, rate, height and vertical velocity. */
+/* A flow frame is processed in steps on later ticks (the bounded work per tick,
+ * docs/firmware-port.md). 1: the window since the previous frame and the gyro integral over it
+ * (shifted by the latency), both from the frames' own time stamps. Then, with that tick's
+ * attitude, rate, height and vertical velocity: the paper stack, the measurement and the lateral
+ * update together (flow_update); the budgeted schedule, the measurement (flow_measure) and the
+ * lateral update (flow_lateral_update) on ticks of their own. */
 static void flow_integrate(hf_flight_t *f, bool on_ground) {
     const hf_flight_params_t *p = &f->params;
     const uint32_t t_us = f->pending_flow_t_us;
@@ -144,14 +164,219 @@ static void flow_integrate(hf_flight_t *f, bool on_ground) {
     f->has_last_flow = true;
 }
 
-static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+/* step 2 of the budgeted schedule: the measurement, with that tick's rate, height and attitude */
+static void flow_measure(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
     const hf_flight_params_t *p = &f->params;
     f->flow_stage = 0u;
     if (on_ground) return;
+    /* the covariance brought up to now (cov_lazy; the update a tick or two later works from it,
+     * the predicts between are propagated with the next frame's) */
+    hf_lateral_propagate(&f->lat);
     hf_flow_measure_into(&f->flow_meas, &p->flow, &f->flow_trig, &p->cal, f->pending_flow_dx, f->pending_flow_dy,
                          f->pending_flow_squal, f->pending_flow_window_s, &f->pending_flow_w_int, &f->att.rate_rads,
                          f->alt.z_m, &q_imu);
+    f->flow_stage = 3u;
+}
+
+/* step 3: the lateral update */
+static void flow_lateral_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+    f->flow_stage = 0u;
+    if (on_ground) return;
     (void)hf_lateral_update_inline(&f->lat, &f->flow_meas, &q_imu, f->alt.zdot_ms);
+}
+
+/* the paper stack's step 2: the measurement and the update together */
+static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+    flow_measure(f, on_ground, q_imu);
+    if (f->flow_stage == 3u) flow_lateral_update(f, on_ground, q_imu);
+}
+
+/* --- the tick's deferrable work with params.outer_ticks > 1 (docs/firmware-port.md) ---
+ * Besides its fixed work (the attitude filter, the predictions, attitude control, allocation, the
+ * drive and the output guards, the recorder's usual coding), a tick takes at most one item of
+ * deferrable work: a flow frame's step (the gyro integral; the measurement and the lateral
+ * update), a ToF sample, a command's request, the commander's state machine or the position
+ * controller (these two every outer_ticks ticks, the controller after the commander). An item
+ * goes on a tick where its cost and the recorder's coding of what arrived fit HF_TICK_BUDGET
+ * (flight.h); the recorder fits its own deferred work into what the tick leaves
+ * (hf_flight_t.tick_load). Costs: each item's worst instruction count on the Cortex-M4 beyond a
+ * flying tick without an item (measured on the four simulator streams of firmware_cost.py, from
+ * the per-tick counts and tick_work: docs/firmware-port.md, the tenth round); the budget is 3,000
+ * less that tick's ~2,475 and a margin. An item that has waited its limit runs on the next tick
+ * whatever the budget, so every latency is bounded. */
+enum {
+    /* the recorder's coding of an arrival beyond a usual tick's, and the flight's own compare of
+     * a fresh command's body (a changed body is the recorder's long coding) */
+    HF_COST_FLOW_IN = 60u, HF_COST_TOF_IN = 260u, HF_COST_FRESH_IN = 0u, HF_COST_CHANGED_IN = 440u,
+    /* the items */
+    HF_COST_FLOW_INTEGRATE = 380u, HF_COST_FLOW_MEASURE = 420u, HF_COST_FLOW_UPDATE = 370u, HF_COST_TOF = 210u,
+    HF_COST_REQUEST = 280u, HF_COST_COMMANDER = 380u, HF_COST_POSITION = 370u,
+};
+/* the ticks an item waits at most (then it runs on the next tick, whatever the budget) */
+#define HF_WAIT_FLOW 1u     /* since the frame arrived (frames are ~5 ticks apart at 100 Hz) */
+#define HF_WAIT_TOF 4u
+#define HF_WAIT_REQUEST 2u
+#define HF_WAIT_OUTER 3u    /* the commander past its period, the controller after the commander */
+#define HF_RESERVE_TICKS 8u
+
+/* the pending flow frame's next step */
+static void flow_next_step(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
+    if (f->flow_stage == 1u) flow_integrate(f, on_ground);
+    else if (f->flow_stage == 3u) flow_lateral_update(f, on_ground, q_imu);
+    else if (f->outer_every > 1u) flow_measure(f, on_ground, q_imu);
+    else flow_update(f, on_ground, q_imu);
+}
+
+/* The changed fields of a command whose body differs from the last fresh one (command_changed):
+ * bit k for field k of hf_command_t, which is word k (the recorder's command coding, recorder.c),
+ * words 0 and 5 to their u8 field (request, traj_kind). Out of line: only on a change (rare;
+ * unrolled: a changed command's tick is one of the tightest). */
+__attribute__((noinline)) static uint32_t command_fields(const hf_command_t *c, const hf_command_t *last) {
+    const uint8_t *a = (const uint8_t *)c, *b = (const uint8_t *)last;
+    uint32_t mask = 0u;
+#pragma GCC unroll 19
+    for (size_t k = 0u; k < sizeof(hf_command_t) / 4u; ++k) {
+        uint32_t wa, wb;
+        memcpy(&wa, a + 4u * k, 4u);
+        memcpy(&wb, b + 4u * k, 4u);
+        uint32_t x = wa ^ wb;
+        if (k == 0u) x &= 0x0000FF00u;
+        if (k == 5u) x &= 0x000000FFu;
+        mask |= (uint32_t)(x != 0u) << k;
+    }
+    return mask;
+}
+
+/* A fresh command's changed fields against the last fresh body (0: the same): one pass of word
+ * compares (the fresh byte and the padding beside the u8s are not fields), the fields' mask only
+ * on a change. A changed body is kept for the next compare. */
+static uint32_t command_changed(hf_flight_t *f, const hf_command_t *c) {
+    const uint8_t *a = (const uint8_t *)c, *b = (const uint8_t *)&f->cmd_last;
+    uint32_t wa, wb, d;
+    memcpy(&wa, a, 4u);
+    memcpy(&wb, b, 4u);
+    d = (wa ^ wb) & 0x0000FF00u;
+    memcpy(&wa, a + 20u, 4u);
+    memcpy(&wb, b + 20u, 4u);
+    d |= (wa ^ wb) & 0x000000FFu;
+#pragma GCC unroll 18
+    for (size_t k = 4u; k < sizeof(hf_command_t); k += 4u) {
+        if (k == 20u) continue;
+        memcpy(&wa, a + k, 4u);
+        memcpy(&wb, b + k, 4u);
+        d |= wa ^ wb;
+    }
+    if (d == 0u) return 0u;
+    const uint32_t mask = command_fields(c, &f->cmd_last);
+    memcpy(&f->cmd_last, c, sizeof f->cmd_last);
+    return mask;
+}
+
+static uint32_t arrivals_load(const hf_input_t *in, uint32_t fresh_cost) {
+    return (in->flow_new ? HF_COST_FLOW_IN : 0u) + (in->tof_new ? HF_COST_TOF_IN : 0u) + fresh_cost;
+}
+
+static uint32_t item_cost(uint32_t item, uint32_t stage) {
+    switch (item) {
+    case HF_WORK_FLOW:
+        return stage == 1u ? HF_COST_FLOW_INTEGRATE : stage == 2u ? HF_COST_FLOW_MEASURE : HF_COST_FLOW_UPDATE;
+    case HF_WORK_TOF: return HF_COST_TOF;
+    case HF_WORK_REQUEST: return HF_COST_REQUEST;
+    case HF_WORK_COMMANDER: return HF_COST_COMMANDER;
+    case HF_WORK_POSITION: return HF_COST_POSITION;
+    default: return 0u;
+    }
+}
+
+/* The item of a tick with the budgeted schedule (HF_WORK_*, 0 for none). In this order: an item
+ * that waited its limit (the flow frame, the ToF sample, the request, the commander, the
+ * controller); then the first that fits beside what arrived: the flow frame's next step (the
+ * lateral estimate's latency), the ToF sample (the vertical loop's only measurement), the
+ * request, the commander, the controller. */
+static uint32_t plan_item(const hf_flight_t *f, const hf_input_t *in, bool request_in, uint32_t load) {
+    const uint32_t every = f->outer_every;
+    /* the frame the step would be for: an arriving frame replaces a finished one; one whose
+     * lateral update is still to do has that as this tick's item, beside the arrival (the new
+     * frame's first step then on the next tick); one whose measurement is still to do is finished
+     * first, unbudgeted (a 100 Hz sensor never lets it happen) */
+    if (in->flow_new && f->flow_stage == 3u) return HF_WORK_FLOW;
+    const uint32_t stage = in->flow_new ? 1u : f->flow_stage;
+    const bool cmd_due = f->outer_since >= every, req = f->req_pending && !request_in;
+    /* a tick with a changed command (the flight's compare and the recorder's coding of it) defers
+     * even those, by one tick for each changed tick in a row up to two (a request and its clearing
+     * on the next packet) */
+    const uint32_t x = f->chg_run;
+    /* a frame's steps one a tick from the tick after its arrival at the latest: done three ticks
+     * after it, before the next (frames >= 4 ticks apart) */
+    if (stage != 0u && !in->flow_new && (stage == 1u || f->flow_wait >= HF_WAIT_FLOW + x)) return HF_WORK_FLOW;
+    if (f->tof_pending && f->tof_wait >= HF_WAIT_TOF + x) return HF_WORK_TOF;
+    if (req && f->req_wait >= HF_WAIT_REQUEST + x) return HF_WORK_REQUEST;
+    if (cmd_due && f->outer_since >= every + HF_WAIT_OUTER + x) return HF_WORK_COMMANDER;
+    if (f->pos_due && f->pos_wait >= HF_WAIT_OUTER + x) return HF_WORK_POSITION;
+    /* every HF_RESERVE_TICKS-th tick only those: the recorder's block close (~350) or a
+     * snapshot's copy (~340) needs a tick nearly empty, which a greedy schedule would rarely leave */
+    if (load >= HF_TICK_BUDGET || f->ticks % HF_RESERVE_TICKS == 0u) return 0u;
+    const uint32_t room = HF_TICK_BUDGET - load;
+    if (stage != 0u && item_cost(HF_WORK_FLOW, stage) <= room) return HF_WORK_FLOW;
+    if (f->tof_pending && HF_COST_TOF <= room) return HF_WORK_TOF;
+    if (req && HF_COST_REQUEST <= room) return HF_WORK_REQUEST;
+    if (cmd_due && HF_COST_COMMANDER <= room) return HF_WORK_COMMANDER;
+    if (f->pos_due && HF_COST_POSITION <= room) return HF_WORK_POSITION;
+    return 0u;
+}
+
+
+/* nav_source 1: a new external pose sample (its velocity a finite difference of consecutive
+ * samples, low-passed: first order, HF_EXT_VEL_TAU_S; reset to 0 on the first sample or after a
+ * gap), and the attitude the controller flies: the latest external sample (the body, i.e. thrust
+ * frame), as the IMU attitude it implies (times conj(q_trim)), propagated from its capture time
+ * to the newest IMU sample with the bias-corrected gyro (the gyro history), then back to the
+ * thrust frame. Out of line and for size: the onboard stack never calls it. */
+HF_COLD __attribute__((noinline)) static void external_pose(hf_flight_t *f, const hf_input_t *in) {
+    if (in->ext_new) {
+        hf_quat_t qe = {in->ext_quat[0], in->ext_quat[1], in->ext_quat[2], in->ext_quat[3]};
+        bool finite = hf_q_fin_d(qe) + hf_fin_d(in->ext_pos_m[0]) + hf_fin_d(in->ext_pos_m[1]) +
+                          hf_fin_d(in->ext_pos_m[2]) == 0.0f;
+        if (finite) {
+            qe = hf_q_normalize(qe);
+            float sdt = f->has_ext ? (float)(int32_t)(in->ext_t_us - f->ext_t_us) * 1e-6f : 0.0f;
+            for (int i = 0; i < 3; ++i) {
+                if (sdt > 0.0f && sdt < HF_EXT_MAX_GAP_S) {
+                    float v = (in->ext_pos_m[i] - f->ext_pos_m[i]) / sdt;
+                    f->ext_vel_ms[i] += (v - f->ext_vel_ms[i]) * (sdt / (sdt + HF_EXT_VEL_TAU_S));
+                } else if (sdt > 0.0f) {
+                    f->ext_vel_ms[i] = 0.0f; /* a gap: start again (first sample, out of order: kept) */
+                }
+                f->ext_pos_m[i] = in->ext_pos_m[i];
+            }
+            f->ext_quat = qe;
+            f->ext_t_us = in->ext_t_us;
+            f->has_ext = true;
+        } else {
+            f->nonfinite_inputs++;
+        }
+    }
+    if (f->has_ext) {
+        hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->ext_t_us, f->att.last_t_us);
+        f->ext_q_now = hf_q_normalize(hf_q_mul(hf_q_mul(f->ext_quat, hf_q_conj(f->q_trim)), hf_q_from_rotvec(w_int)));
+        f->q_thrust = hf_q_mul(f->ext_q_now, f->q_trim);
+    }
+}
+
+/* The take-off request was accepted: the lateral origin here, integrators empty, faults cleared
+ * (no fast-gain restart: in flight the accelerometer sees the thrust axis, not gravity). Once a
+ * flight: out of line, for size. */
+HF_COLD __attribute__((noinline)) static void start_takeoff(hf_flight_t *f) {
+    hf_lateral_reset(&f->lat, 0.0f, 0.0f);
+    f->nav.pos_m[0] = 0.0f;
+    f->nav.pos_m[1] = 0.0f;
+    if (f->has_ext) {
+        f->ext_origin_m[0] = f->ext_pos_m[0];
+        f->ext_origin_m[1] = f->ext_pos_m[1];
+    }
+    hf_position_control_reset(&f->pos_ctl);
+    f->pos_ctl.q_des = f->q_thrust; /* until the controller's first run (budgeted: a few ticks) */
+    f->fault = HF_FAULT_NONE;
 }
 
 /* one compare for all (hf_fin_d: 0 exactly when every value is finite) */
@@ -198,54 +423,25 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
     }
     hf_quat_t q_imu = f->att.q;
     f->q_thrust = hf_q_mul(q_imu, f->q_trim);
-    /* --- external pose: kept whatever nav_source is, used only with nav_source 1 --- */
-    if (in->ext_new) {
-        hf_quat_t qe = {in->ext_quat[0], in->ext_quat[1], in->ext_quat[2], in->ext_quat[3]};
-        bool finite = hf_q_fin_d(qe) + hf_fin_d(in->ext_pos_m[0]) + hf_fin_d(in->ext_pos_m[1]) +
-                          hf_fin_d(in->ext_pos_m[2]) == 0.0f;
-        if (finite) {
-            qe = hf_q_normalize(qe);
-            /* velocity: a finite difference of consecutive samples, low-passed (first order,
-             * HF_EXT_VEL_TAU_S); reset to 0 on the first sample or after a gap */
-            float sdt = f->has_ext ? (float)(int32_t)(in->ext_t_us - f->ext_t_us) * 1e-6f : 0.0f;
-            for (int i = 0; i < 3; ++i) {
-                if (sdt > 0.0f && sdt < HF_EXT_MAX_GAP_S) {
-                    float v = (in->ext_pos_m[i] - f->ext_pos_m[i]) / sdt;
-                    f->ext_vel_ms[i] += (v - f->ext_vel_ms[i]) * (sdt / (sdt + HF_EXT_VEL_TAU_S));
-                } else if (sdt > 0.0f) {
-                    f->ext_vel_ms[i] = 0.0f; /* a gap: start again (first sample, out of order: kept) */
-                }
-                f->ext_pos_m[i] = in->ext_pos_m[i];
-            }
-            f->ext_quat = qe;
-            f->ext_t_us = in->ext_t_us;
-            f->has_ext = true;
-        } else {
-            f->nonfinite_inputs++;
-        }
-    }
+    /* --- external pose: only with nav_source 1, the only use of it (nav_source is a parameter:
+     * the onboard stack skips a motion-capture stream's ~130 instructions a sample; the recorder
+     * does not store the samples either) --- */
+    if (p->nav_source > 0.5f) external_pose(f, in);
     const bool use_ext = p->nav_source > 0.5f && f->has_ext;
-    if (use_ext) {
-        /* the attitude the controller flies: the latest external sample (the body, i.e. thrust
-         * frame), as the IMU attitude it implies (times conj(q_trim)), propagated from its capture
-         * time to the newest IMU sample with the bias-corrected gyro (the gyro history), then
-         * back to the thrust frame */
-        hf_vec3_t w_int = hf_gyro_history_integrate(&f->gyro_hist, f->ext_t_us, f->att.last_t_us);
-        f->ext_q_now = hf_q_normalize(hf_q_mul(hf_q_mul(f->ext_quat, hf_q_conj(f->q_trim)), hf_q_from_rotvec(w_int)));
-        f->q_thrust = hf_q_mul(f->ext_q_now, f->q_trim);
-    }
     hf_vec3_t thrust_axis = hf_q_body_z_in_world(f->q_thrust);
     bool on_ground = hf_commander_on_ground(&f->cmd);
 
-    /* --- the measurements' work (docs/firmware-port.md: the bounded work per tick): none on a
+    /* --- the tick's deferrable work: the paper stack's schedule (outer_ticks 1) or the budgeted
+     * one (above plan_work). The paper's: the outer loop on every tick; no measurement step on a
      * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
-     * one item a tick otherwise: a ToF sample on the next free tick (its own arrival tick
-     * counts as free), a flow frame's two
-     * steps (flow_integrate, flow_update) on the free ticks after that; a flow frame whose steps
-     * waited HF_FLOW_MAX_WAIT ticks goes first, on any tick, and a ToF sample that waited
-     * HF_TOF_MAX_WAIT ticks runs on any tick. Each sample keeps its own time: the altitude
-     * update's lag is from it, the flow window and gyro integral from the frames' stamps. */
-    const bool busy_in = in->tof_new || in->flow_new || (command != NULL && command->fresh);
+     * one a tick otherwise: a ToF sample on the next free tick (its own arrival tick counts as
+     * free), a flow frame's two steps (flow_integrate, flow_update) on the free ticks after that;
+     * a flow frame whose steps waited HF_FLOW_MAX_WAIT ticks goes first, on any tick, and a ToF
+     * sample that waited HF_TOF_MAX_WAIT ticks runs on any tick. Each sample keeps its own time:
+     * the altitude update's lag is from it, the flow window and gyro integral from the frames'
+     * stamps. */
+    const bool fresh_in = command != NULL && command->fresh;
+    const bool busy_in = in->tof_new || in->flow_new || fresh_in;
     if (in->tof_new) {
         if (!f->tof_pending) f->tof_wait = 0u;
         f->tof_pending = true; /* a newer sample replaces one still waiting (faster than any ToF) */
@@ -253,16 +449,62 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
         f->pending_tof_distance_m = in->tof_distance_m;
         f->pending_tof_reliability = in->tof_reliability;
     }
-    /* the ToF sample first (the vertical loop's only measurement), unless a flow frame has
-     * waited long enough */
-    const bool flow_forced = f->flow_stage != 0u && f->flow_wait >= HF_FLOW_MAX_WAIT;
-    /* a ToF sample may run on its own arrival tick: its coding and processing together are less
-     * than a flow step */
-    const bool tof_now = f->tof_pending && ((!in->flow_new && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
-    const bool flow_step = f->flow_stage != 0u && (flow_forced || (!busy_in && !tof_now));
-    if (f->flow_stage != 0u && !flow_step) f->flow_wait++;
-    if (f->tof_pending && !tof_now) f->tof_wait++;
-    f->tick_work = (uint8_t)((flow_step ? 1u : 0u) | (tof_now ? 2u : 0u));
+    const bool scheduled = f->outer_every > 1u;
+    f->outer_dt_s += dt;
+    f->pos_dt_s += dt;
+    if (f->outer_since < 255u) f->outer_since++;
+    bool tof_now, flow_step, outer_now = true, pos_now = true, req_now = false;
+    f->cmd_changed = fresh_in ? command_changed(f, command) : 0u;
+    f->chg_run = f->cmd_changed == 0u ? 0u : f->chg_run < 2u ? (uint8_t)(f->chg_run + 1u) : 2u;
+    const uint32_t load = arrivals_load(in, !fresh_in ? 0u : f->cmd_changed != 0u && scheduled ? HF_COST_CHANGED_IN : HF_COST_FRESH_IN);
+    if (!scheduled) {
+        const bool flow_forced = f->flow_stage != 0u && f->flow_wait >= HF_FLOW_MAX_WAIT;
+        /* the ToF sample first (the vertical loop's only measurement), unless a flow frame has
+         * waited long enough; it may run on its own arrival tick: its coding and processing
+         * together are less than a flow step */
+        tof_now = f->tof_pending && ((!in->flow_new && !flow_forced) || f->tof_wait >= HF_TOF_MAX_WAIT);
+        flow_step = f->flow_stage != 0u && (flow_forced || (!busy_in && !tof_now));
+        if (f->flow_stage != 0u && !flow_step) f->flow_wait++;
+        if (f->tof_pending && !tof_now) f->tof_wait++;
+        f->tick_work = (uint8_t)((flow_step ? HF_WORK_FLOW : 0u) | (tof_now ? HF_WORK_TOF : 0u));
+        f->tick_load = (uint16_t)(load + (flow_step ? (f->flow_stage == 1u ? HF_COST_FLOW_INTEGRATE : HF_COST_FLOW_MEASURE + HF_COST_FLOW_UPDATE) : 0u) +
+                                  (tof_now ? HF_COST_TOF : 0u));
+    } else {
+        /* a command's request on a tick with room (its arrival tick's coding is long): its body
+         * latched; the heartbeat (the link watchdog) and a disarm at once, and nothing of a
+         * request latched before the disarm */
+        const bool request_in = fresh_in && command->request != HF_REQ_NONE && command->request != HF_REQ_DISARM;
+        if (fresh_in && command->request == HF_REQ_DISARM) f->req_pending = false;
+        if (request_in) {
+            if (f->req_pending) hf_commander_request(&f->cmd, &f->req_cmd, &f->nav, f->req_t_us); /* never two */
+            memcpy(&f->req_cmd, command, sizeof f->req_cmd);
+            f->req_t_us = in->t_us;
+            f->req_pending = true;
+            f->req_wait = 0u;
+        }
+        const uint32_t item = plan_item(f, in, request_in, load);
+        flow_step = item == HF_WORK_FLOW;
+        tof_now = item == HF_WORK_TOF;
+        req_now = item == HF_WORK_REQUEST;
+        outer_now = item == HF_WORK_COMMANDER;
+        pos_now = item == HF_WORK_POSITION;
+        f->tick_work = (uint8_t)item;
+        f->tick_load = (uint16_t)(load + item_cost(item, in->flow_new && f->flow_stage != 3u ? 1u : f->flow_stage));
+        if (f->tof_pending && !tof_now) f->tof_wait++;
+        if (f->req_pending && !req_now && !request_in) f->req_wait++;
+        if (f->pos_due && !pos_now) f->pos_wait++;
+    }
+    const float outer_dt = f->outer_dt_s, pos_dt = f->pos_dt_s;
+    if (outer_now) {
+        f->outer_since = 0u;
+        f->outer_dt_s = 0.0f;
+        if (scheduled) f->pos_due = true;
+    }
+    if (pos_now) {
+        f->pos_dt_s = 0.0f;
+        f->pos_due = false;
+        f->pos_wait = 0u;
+    }
 
     /* --- altitude --- */
     HF_STAGE(HF_STAGE_ALTITUDE);
@@ -301,25 +543,25 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
-    /* the flow frame in flight: its first or second step */
-    if (flow_step) {
-        if (f->flow_stage == 2u) {
-            flow_update(f, on_ground, q_imu);
-        } else {
-            flow_integrate(f, on_ground);
-        }
-    }
+    /* the flow frame in flight: its first or second step (with the budgeted schedule, of the
+     * frame arriving on this tick when one does) */
+    /* (the budgeted schedule's step for a frame arriving now, unless it is the previous frame's
+     * update: that is done just below) */
+    const bool flow_new_step = flow_step && scheduled && in->flow_new && f->flow_stage != 3u;
+    if (flow_step && !(scheduled && in->flow_new)) flow_next_step(f, on_ground, q_imu);
     if (in->flow_new) {
         /* a new frame before the previous one is done (frames faster than any optical-flow
          * sensor's, or busy ticks throughout): the previous one is finished first */
-        if (f->flow_stage == 1u) flow_integrate(f, on_ground);
-        if (f->flow_stage == 2u) flow_update(f, on_ground, q_imu);
+        while (f->flow_stage != 0u) flow_next_step(f, on_ground, q_imu);
         f->pending_flow_t_us = in->flow_t_us;
         f->pending_flow_dx = in->flow_dx;
         f->pending_flow_dy = in->flow_dy;
         f->pending_flow_squal = in->flow_squal;
         f->flow_stage = 1u; /* its first step on a later tick */
         f->flow_wait = 0u;
+        if (flow_new_step) flow_integrate(f, on_ground); /* or now */
+    } else if (scheduled && f->flow_stage != 0u) {
+        f->flow_wait++; /* ticks since the frame arrived */
     }
     if (!on_ground) hf_lateral_integrate(&f->lat, dt);
 
@@ -339,32 +581,32 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
         f->nav.pos_m[2] = f->ext_pos_m[2];
         for (int i = 0; i < 3; ++i) f->nav.vel_ms[i] = f->ext_vel_ms[i];
     }
-    f->nav.yaw_rad = hf_q_yaw(f->q_thrust); /* roll/pitch: hosts derive them from q_thrust */
+    /* the yaw only where the commander reads it (an atan2): roll/pitch hosts derive from q_thrust */
+    if (outer_now || req_now || (fresh_in && !scheduled)) f->nav.yaw_rad = hf_q_yaw(f->q_thrust);
     uint8_t mode_before = f->cmd.mode;
-    hf_commander_update(&f->cmd, command, &f->nav, dt, in->t_us);
-    if (f->cmd.mode == HF_MODE_TAKEOFF && mode_before != HF_MODE_TAKEOFF) {
-        /* take-off: lateral origin here, integrators empty, faults cleared */
-        hf_lateral_reset(&f->lat, 0.0f, 0.0f);
-        f->nav.pos_m[0] = 0.0f;
-        f->nav.pos_m[1] = 0.0f;
-        if (f->has_ext) {
-            f->ext_origin_m[0] = f->ext_pos_m[0];
-            f->ext_origin_m[1] = f->ext_pos_m[1];
+    if (!scheduled) {
+        hf_commander_receive(&f->cmd, command, &f->nav, in->t_us);
+    } else {
+        if (fresh_in) hf_commander_heartbeat(&f->cmd, in->t_us);
+        if (fresh_in && command->request == HF_REQ_DISARM) hf_commander_request(&f->cmd, command, &f->nav, in->t_us);
+        if (req_now) {
+            hf_commander_request(&f->cmd, &f->req_cmd, &f->nav, f->req_t_us);
+            f->req_pending = false;
         }
-        hf_position_control_reset(&f->pos_ctl);
-        f->fault = HF_FAULT_NONE;
-        /* no fast-gain restart here: in flight the accelerometer sees the thrust axis, not gravity */
     }
+    if (outer_now) hf_commander_advance(&f->cmd, &f->nav, outer_dt, in->t_us);
+    if (f->cmd.mode == HF_MODE_TAKEOFF && mode_before != HF_MODE_TAKEOFF) start_takeoff(f);
 
     /* --- control --- */
     HF_STAGE(HF_STAGE_POSITION);
     uint8_t mode = f->cmd.mode;
     bool in_air = mode == HF_MODE_TAKEOFF || mode == HF_MODE_FLYING || mode == HF_MODE_LANDING;
-    float lift[HF_NUM_MODULES] = {0.0f, 0.0f, 0.0f, 0.0f};
+    float lift[HF_NUM_MODULES]; /* set on both branches (an initialiser here was a memset call) */
     if (in_air) {
         bool lateral = f->cmd.lateral_engaged;
         bool integrate = lateral && mode != HF_MODE_LANDING;
-        hf_position_control_update(&f->pos_ctl, &f->cmd.sp, &f->nav, f->q_thrust, lateral, integrate, dt);
+        if (pos_now) hf_position_control_update(&f->pos_ctl, &f->cmd.sp, &f->nav, f->q_thrust, lateral, integrate, pos_dt);
+        else hf_position_control_thrust(&f->pos_ctl, &f->cmd.sp, &f->nav, thrust_axis); /* its vertical loop now */
         HF_STAGE(HF_STAGE_ATTITUDE_CONTROL);
         /* a zero (+0) yaw rate rotates to exactly +0 for any finite attitude: skip the rotation */
         const float yr = f->cmd.sp.yaw_rate_rads;
@@ -386,6 +628,8 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
         hf_position_control_reset(&f->pos_ctl);
         memset(f->alloc.lift_n, 0, sizeof(f->alloc.lift_n));
         memset(f->alloc.achieved, 0, sizeof(f->alloc.achieved));
+        #pragma GCC unroll 4
+        for (int i = 0; i < HF_NUM_MODULES; ++i) lift[i] = 0.0f;
     }
 
     /* --- safety floor --- */

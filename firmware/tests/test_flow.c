@@ -349,7 +349,10 @@ static void test_lateral_bias_states_learn_a_tilt(void) {
         m.sigma_ms = 0.005f;
         for (int k = 0; k < 4800; ++k) {
             hf_lateral_predict(&s, 1.0f / 480.0f, 0.25f, 0.0f);
-            if (k % 5 == 4) hf_lateral_update(&s, &m, q, 0.0f);
+            if (k % 5 == 4) {
+                hf_lateral_propagate(&s); /* the hoverfly stack's lazy covariance (flight.c's order) */
+                hf_lateral_update(&s, &m, q, 0.0f);
+            }
         }
         CHECK_NEAR(s.bias_ms2[yawed ? 1 : 0], yawed ? 0.25 : -0.25, 0.005);
         CHECK_NEAR(s.bias_ms2[yawed ? 0 : 1], 0.0, 0.005);
@@ -367,7 +370,10 @@ static void test_lateral_bias_states_learn_a_tilt(void) {
     m.sigma_ms = 0.005f;
     for (int k = 0; k < 4800; ++k) {
         hf_lateral_predict(&s, 1.0f / 480.0f, 0.25f, 0.0f);
-        if (k % 5 == 4) hf_lateral_update(&s, &m, hf_q_identity(), 0.0f);
+        if (k % 5 == 4) {
+            hf_lateral_propagate(&s);
+            hf_lateral_update(&s, &m, hf_q_identity(), 0.0f);
+        }
     }
     CHECK(s.v_ms[0] > 0.0015f && s.bias_ms2[0] == 0.0f);
 }

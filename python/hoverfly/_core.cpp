@@ -693,6 +693,7 @@ nb::dict run_estimators(nb::dict params, nb::handle inputs, nb::handle aux, std:
                     hf_vec3_t w_int = hf_gyro_history_integrate(&f.gyro_hist, f.last_flow_t_us - lat_us, in.flow_t_us - lat_us);
                     f.flow_meas = hf_flow_measure(&p.flow, &f.flow_trig, &p.cal, in.flow_dx, in.flow_dy, in.flow_squal, window, w_int,
                                                   f.att.rate_rads, f.alt.z_m, q);
+                    hf_lateral_propagate(&f.lat); /* the lazy covariance (lateral.cov_lazy), as flight.c */
                     hf_lateral_update(&f.lat, &f.flow_meas, q, f.alt.zdot_ms);
                 }
                 f.last_flow_t_us = in.flow_t_us;

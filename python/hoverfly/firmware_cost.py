@@ -399,7 +399,7 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
     co_best = (None, -1, None)
     short_worst = (-1, None)  # the worst tick of any kind in the short-block streams
     for bt in (47, 48, 49):
-        rc = m4.RecorderConfig(**{**s.recorder.__dict__, "block_ticks": bt, "block_bytes": 60000})
+        rc = m4.RecorderConfig(**{**s.recorder.__dict__, "block_ticks": bt, "block_bytes": 40000})
         s2 = m4.write_stream(workdir / f"co{bt}.bin", s.inputs, s.commands, s.params,
                              flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
         r2 = m4.run(workdir / f"co{bt}", s2, image="hf_m4.elf", build_dir=build_dir)
@@ -427,9 +427,13 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
 
     sim_costs = {name: simulator_stream_cost(workdir, build_dir, name) for name in SIM_COST_EXPERIMENTS}
     measured = [c for c in sim_costs.values() if "worst" in c]
-    sim_cost = max(measured, key=lambda c: c["worst"]) if measured else next(iter(sim_costs.values()))
+    sim_cost = max(measured, key=lambda c: max(c["worst"], c.get("footprint_image_worst", -1))) \
+        if measured else next(iter(sim_costs.values()))
+    mini_worst = min_image_worst(mini, prod)
     result = {
-        "instructions_per_tick": int(max(total.max(), co_best[1], short_worst[0], sim_cost.get("worst", -1))),
+        # the larger of the two images' worst ticks (footprint_image below: why they differ)
+        "instructions_per_tick": int(max(total.max(), mini_worst, co_best[1], short_worst[0], sim_cost.get("worst", -1),
+                                         sim_cost.get("footprint_image_worst", -1))),
         "mean_instructions_per_tick": round(float(total.mean()), 1),
         "worst_tick": {"tick": worst, "tof": bool(tof[worst]), "flow": bool(flow[worst]),
                        "recorder_flush": bool(flush[worst]), "recorder_events": int(prod.rec_events[worst]),
@@ -446,8 +450,8 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
         "goal_instructions_per_tick": 3000,
         "counting": {"qemu_icount_shift": prod.shift, "counts_per_instruction": round(prod.counts_per_instruction, 5),
                      "expected": 2 ** prod.shift / 40.0, "calibration": prod.calibration,
-                     "footprint_image_agrees": bool(abs(mini["tick_max"] / prod.counts_per_instruction
-                                                        - total.max()) < 3)},
+                     "footprint_image": {"worst": mini_worst, "worst_tick": int(mini["worst_tick"]),
+                                         "production_image_worst": int(total.max())}},
     }
     if trace:
         tr = trace_tick(s, worst, workdir, build_dir)
@@ -506,6 +510,16 @@ def _run(workdir: Path, seconds: float, long_seconds: float, vibration: float, t
 SIM_COST_EXPERIMENTS = ("hover_5cm", "setpoint_40cm", "figure8", "circle")
 
 
+def min_image_worst(mini: dict, prod: m4.Run) -> int:
+    """The footprint image's (hf_m4_min.elf) own worst tick in instructions (its summary's SysTick
+    counts, converted with the production image's calibration, less the stamps' own two reads).
+    The images run the same flight software, compiled in two link-time units (each with its
+    port), so the inliner's choices and the instruction counts differ a little: the cost is
+    reported as the larger of the two."""
+    return int(round(mini["tick_max"] / prod.counts_per_instruction - 2 * prod.calibration["empty"]
+                     / prod.counts_per_instruction))
+
+
 def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hover_5cm", seed: int = 0) -> dict:
     """Instructions per tick on the simulator's stream: the experiment flown with the C flight
     software (onboard) on the MuJoCo plant, its sensor samples as a board's driver makes them
@@ -527,6 +541,7 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
                              flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
         r = m4.run(Path(workdir) / f"sim_{experiment}", st, image="hf_m4.elf", build_dir=build_dir)
         same = not m4.compare(r, m4.host_run(st, record=[]))  # every output, bit for bit
+        mini = m4.run_min(Path(workdir) / f"sim_{experiment}_min", st, build_dir=build_dir)
     except Exception as e:  # the simulator is not built, or the robot description does not load
         return {"experiment": experiment, "error": f"{type(e).__name__}: {e}"}
     step, rec = r.instructions(r.step_counts), r.instructions(r.rec_counts)
@@ -534,6 +549,7 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
     k = int(np.argmax(total))
     fresh = st.commands["fresh"].astype(bool)
     return {"experiment": experiment, "seed": seed, "ticks": int(r.n), "worst": int(total[k]),
+            "footprint_image_worst": min_image_worst(mini, r),
             "mean": round(float(total.mean()), 1),
             "command_packets_per_tick": round(float(fresh.mean()), 3), "outputs_bit_exact_with_host": same,
             "worst_tick": {"tick": k, "flight_step": int(step[k]), "recorder": int(rec[k]),
@@ -662,13 +678,16 @@ def main_cost(json_out: bool = False, chart_path: Optional[str] = None, seconds:
     print(f"bit-exact with host: {r['bit_exact_with_host']}", file=out)
     sw = r.get("simulator_stream", {})
     where = (f"the simulator's {sw['experiment']} stream, tick {sw['worst_tick']['tick']}"
-             if sw.get("worst") == r["instructions_per_tick"] else f"the plant streams, tick {r['worst_tick']['tick']}")
+             if max(sw.get("worst", -1), sw.get("footprint_image_worst", -1)) == r["instructions_per_tick"]
+             else (f"the short-block plant stream (block_ticks {sb['block_ticks']}), tick {sb['tick']}"
+                   if (sb := r.get("short_block_streams_worst_tick") or {}).get("instructions") == r["instructions_per_tick"]
+                   else f"the plant stream, tick {r['worst_tick']['tick']}"))
     print(f"instructions per tick: worst {r['instructions_per_tick']} ({where}), "
           f"mean {r['mean_instructions_per_tick']} on the plant stream (goal <= 3000)", file=out)
     for name, sc in r.get("simulator_streams", {}).items():
         if "worst" in sc:
             print(f"  on the simulator's {name} stream ({sc['command_packets_per_tick']:g} command packets a tick): "
-                  f"worst {sc['worst']}, mean {sc['mean']}", file=out)
+                  f"worst {sc['worst']} (footprint image {sc['footprint_image_worst']}), mean {sc['mean']}", file=out)
     for name, v in r["stages"].items():
         print(f"  {name:<17} mean {v['mean']:7.1f}  max {v['max']:5d}  in the worst tick {v['worst_tick']:5d}", file=out)
     if r.get("cycles_bound_per_tick"):

@@ -26,10 +26,10 @@ from typing import Optional
 import numpy as np
 
 MAGIC = b"HR"
-VERSION = 3  # recorder.h HF_REC_VERSION (3: byte-aligned tick coding; 2: adaptive Rice)
+VERSION = 4  # recorder.h HF_REC_VERSION (4: the last command in the state header; 3: byte-aligned tick coding)
 T_PARAMS, T_DATA, T_SNAPSHOT, T_END = 1, 2, 3, 4
 TYPE_NAMES = {T_PARAMS: "PARAMS", T_DATA: "DATA", T_SNAPSHOT: "SNAPSHOT", T_END: "END"}
-STATE_BYTES = 44
+STATE_BYTES = 120  # 11 words of coder state, then the last fresh command's 19 words (hf_command_t)
 ESC8 = 0x80  # recorder.c: a residual byte that announces the value in the next bytes
 # recorder.c: the flags byte (bits 5-7: the tick time's residual + DT_BIAS, DT_ESC: it follows), the
 # second flags byte (F_EXT) shifted by 8, the first byte of a ToF sample and of a flow frame
@@ -220,6 +220,10 @@ class _Decoder:
         hist = [[0] * max(season, 1) for _ in range(6)]
         hpos, count = 0, 0
         cmd = {name: [0] * 4 for name, _e, _b in COMMAND_FIELDS}  # body as raw field bits
+        cw = np.frombuffer(p[44:STATE_BYTES], dtype="<u4")  # field j is word j: the u8s in their byte
+        for j, (name, el, nb) in enumerate(COMMAND_FIELDS):
+            x = int(cw[j])
+            cmd[name][el or 0] = (x >> 8) & 0xFF if name == "request" else x & 0xFF if nb == 8 else x
         R = self.rows
         tick_us = self.cfg["tick_us"]
         for i in range(b.n_ticks):
@@ -227,6 +231,8 @@ class _Decoder:
             f0 = by.u(1)
             flags = (f0 & 0x1F) | ((by.u(1) & 0x0F) << 8 if f0 & F_EXT else 0)
             dt_code = f0 >> DT_SHIFT
+            if dt_code == 0:  # never written: a zero byte where a tick should start
+                raise DumpError("a tick that starts with a zero byte (the block claims more ticks than it holds)")
             dt = by.s8e() if dt_code == DT_ESC else dt_code - DT_BIAS
             fresh = 1 if flags & F_FRESH else 0
             fresh_prev = fresh

@@ -120,6 +120,13 @@ typedef struct {
     bool has_time;
     float land_timer_s;
     float operator_rate[4];
+    /* deferred (set by hf_flight_init with the budgeted schedule: requests handled a few ticks
+     * after they arrive, the outer loop every few ticks): the operator's rates are integrated over
+     * the times they were in effect, from each request's arrival (op_t_us: where the integral
+     * stands; op_pending: what it holds that the setpoint has not taken yet) */
+    bool deferred;
+    uint32_t op_t_us;
+    float op_pending[4];
     bool lateral_engaged;
     bool link_hold;
     bool airborne;            /* left the ground during take-off */
@@ -139,6 +146,18 @@ void hf_commander_init(hf_commander_t *s, const hf_commander_params_t *p);
  * so they do not drift in float32 however long the flight. */
 void hf_commander_update(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav,
                          float dt_s, uint32_t now_us);
+/* The two halves of hf_commander_update, for a caller that runs the state machine at a lower
+ * rate than it takes commands (flight.c, params.outer_ticks): _receive handles a fresh command on
+ * the tick it arrives (a disarm or a landing request acts at once; nothing when cmd is NULL or
+ * not fresh); _advance moves the state machine and the setpoint to now_us, dt_s after its
+ * previous call. hf_commander_update is _receive then _advance. */
+void hf_commander_receive(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, uint32_t now_us);
+/* hf_commander_receive's two halves, for a caller that handles a command's request on a later
+ * tick than its arrival (flight.c): _heartbeat on the arrival tick (the link watchdog), _request
+ * with the arrival time t_us (an activity it starts counts from then). */
+void hf_commander_heartbeat(hf_commander_t *s, uint32_t now_us);
+void hf_commander_request(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, uint32_t t_us);
+void hf_commander_advance(hf_commander_t *s, const hf_nav_t *nav, float dt_s, uint32_t now_us);
 /* Force DISARMED (safety floor). */
 void hf_commander_disarm(hf_commander_t *s);
 bool hf_commander_on_ground(const hf_commander_t *s);

@@ -32,6 +32,19 @@
 
 typedef enum { HF_STACK_PAPER = 0, HF_STACK_HOVERFLY = 1 } hf_stack_t;
 
+/* A tick's deferrable work (hf_flight_t.tick_work) and the instructions beyond a usual tick's it
+ * may take in all (hf_flight_t.tick_load: the flight's items and the recorder's coding of what
+ * arrived; the recorder adds its own deferred work up to the budget). flight.c explains the
+ * schedule. */
+enum {
+    HF_WORK_FLOW = 1u,      /* a flow frame's step(s) */
+    HF_WORK_TOF = 2u,       /* a ToF sample */
+    HF_WORK_COMMANDER = 4u, /* the commander's state machine (outer_ticks > 1) */
+    HF_WORK_POSITION = 8u,  /* the position controller (outer_ticks > 1) */
+    HF_WORK_REQUEST = 16u,  /* a latched command's request (outer_ticks > 1) */
+};
+#define HF_TICK_BUDGET 500u
+
 typedef struct {
     float max_tilt_rad;        /* beyond this the drive is cut (a crash is cheaper than a flyaway) */
     float max_dt_s;            /* tick gaps are clamped to this */
@@ -53,6 +66,8 @@ typedef struct {
     hf_safety_params_t safety;
     hf_calibration_t cal;
     float nav_source;          /* 0 onboard estimates, 1 external pose (hf_input_t ext_*): see flight.c */
+    float outer_ticks;         /* ticks per run of the outer loop (commander + position control), 1-8:
+                                  1 every tick; more: on ticks without other work (flight.c) */
 } hf_flight_params_t;
 
 typedef enum {
@@ -123,8 +138,27 @@ typedef struct {
     uint8_t pending_tof_reliability;
     uint32_t pending_tof_t_us;
     float pending_tof_distance_m;
-    uint8_t tick_work;         /* this tick's measurement work: 1 a flow frame's step, 2 a ToF sample
-                                  (the recorder keeps its own deferred work off such ticks) */
+    uint8_t tick_work;         /* this tick's deferrable work done (HF_WORK_*) */
+    uint16_t tick_load;        /* its estimated instructions beyond a usual tick's, the recorder's
+                                  coding of what arrived included (flight.c): the recorder fits its
+                                  own deferred work into HF_TICK_BUDGET minus this */
+    uint8_t outer_every;       /* params.outer_ticks as a count, 1-8 (hf_flight_init) */
+    uint8_t outer_since;       /* ticks since the commander last ran (saturates at 255) */
+    float outer_dt_s;          /* time since then: the commander's dt */
+    bool pos_due;              /* the commander ran; the position controller has yet to */
+    uint8_t pos_wait;          /* ticks it has waited */
+    float pos_dt_s;            /* time since the position controller last ran: its dt */
+    /* a fresh command whose request waits for a tick of its own (params.outer_ticks > 1): its
+     * body as it arrived and its arrival time (flight.c) */
+    bool req_pending;
+    uint8_t req_wait;          /* ticks it has waited */
+    uint32_t req_t_us;
+    hf_command_t req_cmd;
+    hf_command_t cmd_last;     /* the last fresh command's body (its changes cost the recorder more) */
+    uint8_t chg_run;           /* ticks in a row with a changed command (up to 2): deferrals */
+    uint32_t cmd_changed;      /* this tick's fresh command's changed fields against the one before
+                                  (bit k: field k, as the recorder codes them; 0: the same body, the
+                                  recorder trusts it and need not compare) */
     /* External pose (nav_source 1): the latest sample as received, its capture time, the x/y
      * origin taken at the take-off request, the finite-difference velocity (low-passed), and the
      * IMU attitude the sample implies (ext_quat * conj(q_trim)) propagated to now with the

@@ -50,6 +50,9 @@ typedef struct {
     float bias_noise_ms2;    /* tilt-bias random walk, m/s^2 per sqrt(s) (0 = no bias states) */
     float p0_bias_ms2;       /* 1-sigma prior of each bias component (m/s^2) */
     float max_bias_ms2;      /* clamp on each component (m/s^2) */
+    float cov_lazy;          /* 1: hf_lateral_predict leaves the covariance to hf_lateral_propagate,
+                                which propagates it over the time since (once before an update);
+                                0: every predict propagates it */
 } hf_lateral_params_t;
 
 typedef struct {
@@ -68,12 +71,18 @@ typedef struct {
     float Pvb[2][2];         /* cov(v world, b heading) */
     float Pbb[2][2];
     float heading_cs[2];     /* cos, sin of the heading at the last flow update */
+    float cov_dt_s;          /* cov_lazy: the time the covariance has not been propagated over */
+    float cov_q2;            /* and the process noise of those predicts, (accel_noise_ms2 dt)^2 each */
 } hf_lateral_t;
 
 void hf_lateral_params_default(hf_lateral_params_t *p);
 void hf_lateral_init(hf_lateral_t *s, const hf_lateral_params_t *p);
 void hf_lateral_reset(hf_lateral_t *s, float x_m, float y_m);
 void hf_lateral_predict(hf_lateral_t *s, float dt_s, float ax_ms2, float ay_ms2);
+/* cov_lazy: the covariance over the predicts since the last propagation, as one step of their
+ * summed time (its damping 1 - drag dt over the sum) with their summed process noise; a no-op
+ * when nothing is pending. */
+void hf_lateral_propagate(hf_lateral_t *s);
 bool hf_lateral_update(hf_lateral_t *s, const hf_flow_measurement_t *m, hf_quat_t q, float vz_ms);
 void hf_lateral_integrate(hf_lateral_t *s, float dt_s);
 

@@ -38,11 +38,20 @@ typedef struct {
     /* sin and cos of half the yaw setpoint yaw_sp_rad, recomputed only when the setpoint's bits
      * change (it is constant while hovering: ~75 instructions a tick on the M4) */
     float yaw_sp_rad, sin_half_yaw, cos_half_yaw;
+    hf_vec3_t f_des;          /* the last update's desired specific force after its limits (m/s^2,
+                                 world): hf_position_control_thrust projects it between updates */
 } hf_position_control_t;
 
 void hf_position_control_params_default(hf_position_control_params_t *p);
 void hf_position_control_init(hf_position_control_t *s, const hf_position_control_params_t *p);
 void hf_position_control_reset(hf_position_control_t *s);
+/* Between updates (the budgeted schedule runs the controller every few ticks): the vertical
+ * loop on this tick's estimate (its PD and the update's integral, the update's limits) and the
+ * thrust for the current attitude, mass * (f_des x, f_des y, that vertical force) . body z (bz),
+ * clamped to [0, max_thrust]; the horizontal force and q_des stay the update's (~35
+ * instructions: the vertical loop is the faster one, ~2 Hz, and the thrust acts at once). */
+void hf_position_control_thrust(hf_position_control_t *s, const hf_setpoint_t *sp, const hf_nav_t *nav,
+                                hf_vec3_t bz);
 void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *sp,
                                 const hf_nav_t *nav, hf_quat_t q, bool lateral, bool integrate,
                                 float dt_s);

@@ -29,7 +29,8 @@
  *   u32 seq (0 = PARAMS, then one per block), u16 n_ticks, u16 payload_len, payload,
  *   u32 crc = CRC-32/IEEE of (payload, then the 12 header bytes)  [zlib.crc32(payload + hdr)]
  *
- * A DATA block's payload: a 44-byte state header (the decoder's starting point), the ticks' bytes
+ * A DATA block's payload: a 120-byte state header (the decoder's starting point: the coder's state
+ * and the last fresh command's body), the ticks' bytes
  * (recorder.c documents them; replay.py decodes them), zero bytes to a whole word, the digest word.
  *
  * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, the tick's
@@ -46,7 +47,7 @@
 
 #include "hoverfly/flight.h"
 
-#define HF_REC_VERSION 3u /* 3: byte-aligned tick coding (2: adaptive Rice; hf_flight_t's field order of round 4) */
+#define HF_REC_VERSION 4u /* 4: the last command in the block's state header, tick-time code 0 unused (3: byte-aligned tick coding; 2: adaptive Rice) */
 #define HF_REC_PARAMS 1u
 #define HF_REC_DATA 2u
 #define HF_REC_SNAPSHOT 3u
@@ -110,9 +111,13 @@ typedef struct {
         uint32_t cost_prev[HF_REC_IMU_CH], cost_season[HF_REC_IMU_CH];
         uint32_t hpos, imu_count;
         uint32_t cost_ch;       /* the IMU channel whose predictor costs this sample adds to */
-        hf_command_t cmd_prev;
     } bs;
-    /* snapshot whose CRC is still being computed */
+    hf_command_t cmd_prev;      /* the last fresh command's body as coded (each block's state header
+                                   starts from it) */
+    /* a snapshot block reserved at a block's close, its copy of the state waiting for a tick with
+     * room (snap_copy_wait: ticks waited), then its CRC still being computed (snap_pending) */
+    bool snap_copy_due;
+    uint32_t snap_copy_wait;
     bool snap_pending;
     uint32_t snap_blk, snap_done, snap_len, snap_crc;
     uint32_t blocks_since_snap;
@@ -122,6 +127,8 @@ typedef struct {
     uint32_t seal_blk, seal_end, seal_crc_wp, seal_crc;
     /* ticks a due snapshot CRC chunk / block close / pending seal has waited (ToF or flow on them) */
     uint32_t snap_deferred, close_deferred, seal_deferred;
+    bool cmd_synced;            /* cmd_prev is the flight's last fresh command (hf_flight_t.cmd_last):
+                                   its cmd_changed then says which fields of a fresh command changed */
     /* events queued for the next tick */
     uint8_t n_events;
     uint8_t ev_code[HF_REC_MAX_EVENTS];

@@ -78,7 +78,9 @@ HF_COLD void hf_port_init(void) {
     memcpy(&g_params, g_stream + HDR_BYTES, sizeof g_params);
 }
 
-bool hf_port_wait_tick(hf_input_t *in) {
+/* The stream's record of the tick (a board reads its sensors here instead): outside the measured
+ * interval, so compiled for size (this image is the footprint's). */
+HF_COLD __attribute__((noinline)) bool hf_port_wait_tick(hf_input_t *in) {
     if (g_tick >= g_n_ticks) return false;
     decode_record(g_stream + HDR_BYTES + sizeof(hf_flight_params_t) + (size_t)g_tick * RECORD_BYTES, in, &g_cmd_in);
     return true;

@@ -54,6 +54,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
 #define HF_TYPE_U32(T, m) HF_T_U32
 #define HF_TYPE_U32A(T, m) HF_T_U32
 #define HF_TYPE_I16(T, m) HF_T_I16
+#define HF_TYPE_U16(T, m) HF_T_U16
 #define HF_TYPE_U8(T, m) HF_T_U8
 #define HF_TYPE_B(T, m) HF_T_BOOL
 #define HF_TYPE_E(T, m)                                                                            \
@@ -68,6 +69,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
 #define HF_ELEM_U32(T, m) (sizeof(uint32_t))
 #define HF_ELEM_U32A(T, m) (sizeof(uint32_t))
 #define HF_ELEM_I16(T, m) (sizeof(int16_t))
+#define HF_ELEM_U16(T, m) (sizeof(uint16_t))
 #define HF_ELEM_U8(T, m) (sizeof(uint8_t))
 #define HF_ELEM_B(T, m) (sizeof(bool))
 #define HF_ELEM_E(T, m) (sizeof(HF_M(T, m)))
@@ -83,6 +85,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
 #define HF_CHECK_U32(T, m) HF_IS(HF_M(T, m), uint32_t)
 #define HF_CHECK_U32A(T, m) HF_IS(HF_M(T, m)[0], uint32_t)
 #define HF_CHECK_I16(T, m) HF_IS(HF_M(T, m), int16_t)
+#define HF_CHECK_U16(T, m) HF_IS(HF_M(T, m), uint16_t)
 #define HF_CHECK_U8(T, m) HF_IS(HF_M(T, m), uint8_t)
 #define HF_CHECK_B(T, m) HF_IS(HF_M(T, m), bool)
 #define HF_CHECK_E(T, m)                                                                           \
@@ -104,6 +107,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
 #define HF_ENTRY_U32 HF_ENTRY_ONE
 #define HF_ENTRY_U32A HF_ENTRY_ONE
 #define HF_ENTRY_I16 HF_ENTRY_ONE
+#define HF_ENTRY_U16 HF_ENTRY_ONE
 #define HF_ENTRY_U8 HF_ENTRY_ONE
 #define HF_ENTRY_B HF_ENTRY_ONE
 #define HF_ENTRY_E HF_ENTRY_ONE
@@ -155,7 +159,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
     X(T, F, flow.use_lever_arm) X(T, F, flow.use_window) X(T, F, flow.sat_frac)                    \
     X(T, F, lateral.accel_noise_ms2) X(T, F, lateral.drag_per_s) X(T, F, lateral.gate_sigma)       \
     X(T, F, lateral.stale_s) X(T, F, lateral.p0_v_m2s2) X(T, F, lateral.gate_reset_after)          \
-    X(T, F, lateral.bias_noise_ms2) X(T, F, lateral.p0_bias_ms2) X(T, F, lateral.max_bias_ms2)     \
+    X(T, F, lateral.bias_noise_ms2) X(T, F, lateral.p0_bias_ms2) X(T, F, lateral.max_bias_ms2) X(T, F, lateral.cov_lazy)     \
     X(T, F, commander.takeoff_height_m) X(T, F, commander.takeoff_s)                               \
     X(T, F, commander.lateral_engage_m) X(T, F, commander.liftoff_m)                               \
     X(T, F, commander.takeoff_abort_s) X(T, F, commander.takeoff_tolerance_m)                      \
@@ -182,7 +186,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
     X(T, FA, cal.gyro_bias_rads) X(T, F, cal.trim_roll_rad) X(T, F, cal.trim_pitch_rad)            \
     X(T, FA2, cal.lift_table_v) X(T, FA2, cal.lift_table_n) X(T, FA, cal.torque_trim_nm)           \
     X(T, F, cal.flow_rad_per_count) X(T, F, cal.flow_sign_x) X(T, F, cal.flow_sign_y)              \
-    X(T, F, cal.flow_swap_xy) X(T, F, cal.tof_offset_m) X(T, F, nav_source)
+    X(T, F, cal.flow_swap_xy) X(T, F, cal.tof_offset_m) X(T, F, nav_source) X(T, F, outer_ticks)
 
 /* The parameters are all float32: the table must account for every byte. */
 #define HF_SIZE_SUM(T, k, m) +sizeof(HF_M(T, m))
@@ -236,7 +240,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, FA, lat.last_innovation_ms) X(T, F, lat.since_update_s) X(T, U32, lat.accepted)           \
     X(T, U32, lat.rejected) X(T, U8, lat.last_status) X(T, B, lat.valid)                            \
     X(T, U32, lat.gate_run) X(T, U32, lat.gate_resets) X(T, FA, lat.bias_ms2)                      \
-    X(T, FA2, lat.Pvb) X(T, FA2, lat.Pbb) X(T, FA, lat.heading_cs)                                 \
+    X(T, FA2, lat.Pvb) X(T, FA2, lat.Pbb) X(T, FA, lat.heading_cs) X(T, F, lat.cov_dt_s) X(T, F, lat.cov_q2)                                 \
     X(T, FA, flow_meas.v_body_ms) X(T, F, flow_meas.sigma_ms) X(T, FA, flow_meas.rate_rads)        \
     X(T, FA, flow_meas.derot_rads) X(T, U8, flow_meas.status) X(T, U8, flow_meas.bound_axes)        \
     /* commander */                                                                                \
@@ -251,13 +255,13 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, F, cmd.start_yaw_rad) X(T, F, cmd.goto_dur_s) X(T, F, cmd.goto_dyaw_rad) X(T, F, cmd.ground_z_m) X(T, F, cmd.since_fresh_s)                  \
     X(T, U32, cmd.now_us) X(T, U32, cmd.activity_start_us) X(T, U32, cmd.last_fresh_us)           \
     X(T, B, cmd.has_time)                                                                          \
-    X(T, F, cmd.land_timer_s) X(T, FA, cmd.operator_rate) X(T, B, cmd.lateral_engaged)             \
+    X(T, F, cmd.land_timer_s) X(T, FA, cmd.operator_rate) X(T, B, cmd.deferred) X(T, U32, cmd.op_t_us) X(T, FA, cmd.op_pending) X(T, B, cmd.lateral_engaged)             \
     X(T, B, cmd.link_hold) X(T, B, cmd.airborne) X(T, U32, cmd.takeoff_aborts)                     \
     /* controllers, allocation, drive */                                                           \
     X(T, SKIP, pos_ctl.p) X(T, FA, pos_ctl.integral) X(T, FA, pos_ctl.acc_des_ms2)                 \
     X(T, F, pos_ctl.thrust_n) X(T, Q, pos_ctl.q_des) X(T, B, pos_ctl.saturated)                    \
     X(T, F, pos_ctl.sin_max_tilt) X(T, F, pos_ctl.cos_max_tilt) X(T, F, pos_ctl.yaw_sp_rad)        \
-    X(T, F, pos_ctl.sin_half_yaw) X(T, F, pos_ctl.cos_half_yaw)                                    \
+    X(T, F, pos_ctl.sin_half_yaw) X(T, F, pos_ctl.cos_half_yaw) X(T, V3, pos_ctl.f_des)                                    \
     X(T, SKIP, att_ctl.p) X(T, V3, att_ctl.error_rad) X(T, V3, att_ctl.torque_nm)                  \
     X(T, SKIP, alloc.p) X(T, FA2, alloc.Minv) X(T, FA, alloc.lift_n) X(T, FA, alloc.achieved)      \
     X(T, U8, alloc.saturation) X(T, B, alloc.ok)                                                   \
@@ -274,7 +278,16 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, I16, pending_flow_dy) X(T, U32, pending_flow_t_us) X(T, F, pending_flow_window_s)         \
     X(T, V3, pending_flow_w_int) X(T, B, tof_pending) X(T, U8, tof_wait)                        \
     X(T, U8, pending_tof_reliability)            \
-    X(T, U32, pending_tof_t_us) X(T, F, pending_tof_distance_m) X(T, U8, tick_work)                \
+    X(T, U32, pending_tof_t_us) X(T, F, pending_tof_distance_m) X(T, U8, tick_work) X(T, U16, tick_load) X(T, U8, outer_every) X(T, U8, outer_since) X(T, F, outer_dt_s) \
+    X(T, B, pos_due) X(T, U8, pos_wait) X(T, F, pos_dt_s) \
+    X(T, B, req_pending) X(T, U8, req_wait) X(T, U32, req_t_us) X(T, B, req_cmd.fresh)             \
+    X(T, U8, req_cmd.request) X(T, FA, req_cmd.target_m) X(T, F, req_cmd.target_yaw_rad)            \
+    X(T, U8, req_cmd.traj_kind) X(T, FA, req_cmd.traj_a_m) X(T, FA, req_cmd.traj_b_m)               \
+    X(T, F, req_cmd.traj_period_s) X(T, F, req_cmd.traj_transition_s) X(T, F, req_cmd.traj_yaw_per_rev) \
+    X(T, FA, req_cmd.rate) X(T, B, cmd_last.fresh) X(T, U8, cmd_last.request) X(T, FA, cmd_last.target_m)            \
+    X(T, F, cmd_last.target_yaw_rad) X(T, U8, cmd_last.traj_kind) X(T, FA, cmd_last.traj_a_m)      \
+    X(T, FA, cmd_last.traj_b_m) X(T, F, cmd_last.traj_period_s) X(T, F, cmd_last.traj_transition_s) \
+    X(T, F, cmd_last.traj_yaw_per_rev) X(T, FA, cmd_last.rate) X(T, U8, chg_run) X(T, U32, cmd_changed)              \
     X(T, FA, ext_pos_m) X(T, Q, ext_quat) X(T, FA, ext_origin_m) X(T, FA, ext_vel_ms)            \
     X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)                                       \
     /* gyro history */                                                                             \

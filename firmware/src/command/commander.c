@@ -125,7 +125,18 @@ HF_COLD __attribute__((noinline)) static void handle_request(hf_commander_t *s, 
         break;
     case HF_REQ_OPERATOR:
         if (s->mode == HF_MODE_FLYING) {
-            if (s->activity != HF_REQ_OPERATOR) start_activity(s, HF_REQ_OPERATOR);
+            if (s->activity != HF_REQ_OPERATOR) {
+                start_activity(s, HF_REQ_OPERATOR);
+                memset(s->operator_rate, 0, sizeof(s->operator_rate));
+                memset(s->op_pending, 0, sizeof(s->op_pending));
+                s->op_t_us = s->now_us;
+            } else if (s->deferred) {
+                /* the rates so far up to this request's arrival (now_us: its time; negative where
+                 * the setpoint already took them past it) */
+                const float dt = (float)(int32_t)(s->now_us - s->op_t_us) * 1e-6f;
+                for (int i = 0; i < 4; ++i) s->op_pending[i] += s->operator_rate[i] * dt;
+                s->op_t_us = s->now_us;
+            }
             for (int i = 0; i < 3; ++i)
                 s->operator_rate[i] = hf_clampf(c->rate[i], -s->p.max_rate_ms, s->p.max_rate_ms);
             s->operator_rate[3] = hf_clampf(c->rate[3], -s->p.max_yaw_rate_rads, s->p.max_yaw_rate_rads);
@@ -191,8 +202,9 @@ static void traj_setpoint(hf_commander_t *s) {
     float sn, cs;
     hf_sincosf(phi, &sn, &cs);
     if (c->traj_kind == HF_TRAJ_FIGURE8) {
-        float s2, c2; /* the figure eight's vertical: twice the phase (the circle has no use for it) */
-        hf_sincosf(2.0f * phi, &s2, &c2);
+        /* the figure eight's vertical: twice the phase, by the double-angle identities (one
+         * sincos less: ~90 instructions of the commander's worst run) */
+        const float s2 = 2.0f * sn * cs, c2 = 1.0f - 2.0f * sn * sn;
         float hw = 0.5f * c->traj_b_m[0], hh = 0.5f * c->traj_b_m[2];
         sp->pos_m[0] = A[0] + hw * sn;
         sp->pos_m[1] = A[1];
@@ -257,20 +269,41 @@ static void goto_setpoint(hf_commander_t *s) {
     }
 }
 
-void hf_commander_update(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, float dt,
-                         uint32_t now_us) {
-    const hf_commander_params_t *p = &s->p;
+static void start_clock(hf_commander_t *s, uint32_t now_us) {
     if (!s->has_time) {
         s->has_time = true;
         s->last_fresh_us = now_us;
         s->activity_start_us = now_us;
     }
     s->now_us = now_us;
-    if (cmd != NULL && cmd->fresh) {
-        s->last_fresh_us = now_us;
-        s->link_hold = false;
-        handle_request(s, cmd, nav);
-    }
+}
+
+void hf_commander_heartbeat(hf_commander_t *s, uint32_t now_us) {
+    start_clock(s, now_us);
+    s->last_fresh_us = now_us;
+    s->link_hold = false;
+}
+
+void hf_commander_request(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, uint32_t t_us) {
+    start_clock(s, t_us);
+    handle_request(s, cmd, nav);
+}
+
+void hf_commander_receive(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, uint32_t now_us) {
+    if (cmd == NULL || !cmd->fresh) return;
+    hf_commander_heartbeat(s, now_us);
+    hf_commander_request(s, cmd, nav, now_us);
+}
+
+void hf_commander_update(hf_commander_t *s, const hf_command_t *cmd, const hf_nav_t *nav, float dt,
+                         uint32_t now_us) {
+    hf_commander_receive(s, cmd, nav, now_us);
+    hf_commander_advance(s, nav, dt, now_us);
+}
+
+void hf_commander_advance(hf_commander_t *s, const hf_nav_t *nav, float dt, uint32_t now_us) {
+    const hf_commander_params_t *p = &s->p;
+    start_clock(s, now_us);
     s->since_fresh_s = (float)(int32_t)(now_us - s->last_fresh_us) * 1e-6f;
     bool in_air = s->mode == HF_MODE_TAKEOFF || s->mode == HF_MODE_FLYING;
     if (in_air && p->link_land_s > 0.0f && s->since_fresh_s > p->link_land_s) {
@@ -323,12 +356,25 @@ void hf_commander_update(hf_commander_t *s, const hf_command_t *cmd, const hf_na
         } else if (s->activity == HF_REQ_TRAJECTORY) {
             traj_setpoint(s);
         } else if (s->activity == HF_REQ_OPERATOR && !s->link_hold) {
+            /* deferred: the rates' integral up to now from their arrival times (exact for the
+             * packets' piecewise-constant rates whatever the outer loop's rate) */
+            float d[4];
+            if (s->deferred) {
+                const float dt_op = (float)(int32_t)(now_us - s->op_t_us) * 1e-6f;
+                for (int i = 0; i < 4; ++i) {
+                    d[i] = s->op_pending[i] + s->operator_rate[i] * dt_op;
+                    s->op_pending[i] = 0.0f;
+                }
+                s->op_t_us = now_us;
+            } else {
+                for (int i = 0; i < 4; ++i) d[i] = s->operator_rate[i] * dt;
+            }
             for (int i = 0; i < 3; ++i) {
-                s->sp.pos_m[i] += s->operator_rate[i] * dt;
+                s->sp.pos_m[i] += d[i];
                 s->sp.vel_ms[i] = s->operator_rate[i];
                 s->sp.acc_ms2[i] = 0.0f;
             }
-            s->sp.yaw_rad = hf_wrap_pi(s->sp.yaw_rad + s->operator_rate[3] * dt);
+            s->sp.yaw_rad = hf_wrap_pi(s->sp.yaw_rad + d[3]);
             s->sp.yaw_rate_rads = s->operator_rate[3];
         } else {
             for (int i = 0; i < 3; ++i) {

@@ -46,6 +46,19 @@ void hf_position_control_reset(hf_position_control_t *s) {
     }
     s->thrust_n = 0.0f;
     s->saturated = false;
+    s->f_des = hf_v3(0.0f, 0.0f, 0.0f);
+}
+
+void hf_position_control_thrust(hf_position_control_t *s, const hf_setpoint_t *sp, const hf_nav_t *nav,
+                                hf_vec3_t bz) {
+    const hf_position_control_params_t *p = &s->p;
+    float az = sp->acc_ms2[2] + p->kp_z * (sp->pos_m[2] - nav->pos_m[2]) + p->kd_z * (sp->vel_ms[2] - nav->vel_ms[2]) +
+               s->integral[2];
+    az = hf_clampf(az, -p->max_accel_z_ms2, p->max_accel_z_ms2);
+    float fz = az + HF_GRAVITY_MS2;
+    if (fz < 0.1f * HF_GRAVITY_MS2) fz = 0.1f * HF_GRAVITY_MS2;
+    const float thrust = p->mass_kg * (s->f_des.x * bz.x + s->f_des.y * bz.y + fz * bz.z);
+    s->thrust_n = hf_clampf(thrust, 0.0f, p->max_thrust_n);
 }
 
 void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *sp, const hf_nav_t *nav,
@@ -105,6 +118,7 @@ void hf_position_control_update(hf_position_control_t *s, const hf_setpoint_t *s
         f.y *= k;
         sat = true;
     }
+    s->f_des = f;
     hf_vec3_t bz = hf_q_body_z_in_world(q);
     float thrust = p->mass_kg * hf_v3_dot(f, bz);
     if (thrust > p->max_thrust_n || thrust < 0.0f) {

@@ -242,8 +242,10 @@ bool hf_attitude_update(hf_attitude_t *s, uint32_t t_us, hf_vec3_t gyro, hf_vec3
     float angle = hf_sqrtf(hf_v3_dot(r, r));
     float half = 0.5f * angle;
     float so, c;
-    if (half < 0.01f) {
-        /* sin(h)/(2h) and cos(h) by series: next terms h^6/5040 and h^6/720 are below 2e-15 */
+    if (half < 0.1f) {
+        /* sin(h)/(2h) and cos(h) by series: the next terms, h^6/5040 and h^6/720, are below 2e-9
+         * (float32's epsilon is 6e-8). h < 0.1 is |omega| < 96 rad/s at 480 Hz, beyond the gyro's
+         * range: the sincos below (~130 instructions more) only on a long tick gap */
         float h2 = half * half;
         so = 0.5f * (1.0f - h2 * (1.0f / 6.0f - h2 * (1.0f / 120.0f)));
         c = 1.0f - h2 * (0.5f - h2 * (1.0f / 24.0f));

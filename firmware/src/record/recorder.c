@@ -1,9 +1,10 @@
-/* recorder.c — the flight recorder (recorder.h): predictors, byte-aligned tick coding (format v3),
+/* recorder.c — the flight recorder (recorder.h): predictors, byte-aligned tick coding (format v4),
  * the block ring.
  *
  * One tick's bytes, in this order (replay.py _Decoder.block reads them):
  *   flags byte: F_IMU F_TOF F_FLOW F_FRESH F_EXT in bits 0-4, bits 5-7 the tick-time residual + 3
- *     (7: the residual follows as put_s8e); F_EXT: a second byte, F_IMU_OFF F_IMU_RAW F_CMD F_EVENT
+ *     for a residual in [-2, 3] (7: the residual follows as put_s8e; 0 is never written, so a zero
+ *     byte is not a tick: a block's zero padding cannot pass for one); F_EXT: a second byte, F_IMU_OFF F_IMU_RAW F_CMD F_EVENT
  *   [F_IMU_OFF] put_s8e: change of imu_t_us - t_us      [F_IMU_RAW] the raw-channel mask byte
  *   [F_IMU] six residual bytes (ESC8: raw channel or a residual outside [-127, 127]), then in
  *     channel order a raw channel's float bits (4 bytes) and a wide residual's count (2 bytes)
@@ -21,21 +22,27 @@
 #include <string.h>
 
 #define REC_HDR 12u          /* magic, type, version, seq, n_ticks, payload_len */
-#define REC_STATE 44u        /* a data block's state header (the decoder's starting point) */
-#define REC_TICK_MAX 256u    /* bytes one tick can add at most (every escape, a full command) */
-#define REC_DEFER_MAX 4u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
+#define REC_STATE 120u       /* a data block's state header (the decoder's starting point: 11 words of
+                                coder state, the last fresh command's 19 words) */
+/* bytes one tick can add at most: flags 2, tick time 5; IMU offset 5, raw mask 1, residuals 6,
+ * floats 24; ToF 11; flow 17; a full command 3 + 2 + 17 x 4 = 73; 4 events 21: 165 */
+#define REC_TICK_MAX 176u
+_Static_assert(HF_REC_MAX_EVENTS == 4 && sizeof(hf_command_t) == 76u, "REC_TICK_MAX counts these");
+#define REC_DEFER_MAX 8u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
                                 then a seal waits only for a tick without a flow frame's step,
                                 up to twice as long (then it runs anyway) */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
-#define REC_SEAL_WORDS 8u   /* words of a closed block's CRC finished per tick by seal_step */
+#define REC_CLOSE_WAIT_MAX 32u /* ticks a full block's close waits at most for a tick with room (data_need) */
+#define REC_SNAP_WAIT_MAX 480u /* ticks a reserved snapshot's copy waits at most for a tick with room (1 s) */
+#define REC_SEAL_WORDS 2u   /* words of a closed block's CRC a seal step that waited too long does */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
 #define ESC8 0x80u           /* a residual byte that announces the value in the next bytes */
 #define DIGEST_SEED 2166136261u
 #define DIGEST_MUL 16777619u
 
 /* The flags byte that starts every tick: bits 0-4 below, bits 5-7 the tick time's residual
- * (t_us - previous t_us - tick_us) + DT_BIAS when it is in [-3, 3], else DT_ESC and the residual
- * follows (put_s8e). F_EXT: a second byte follows with the rare flags (bits 8-11 here, bits 0-3
+ * (t_us - previous t_us - tick_us) + DT_BIAS when it is in [-2, 3], else DT_ESC and the residual
+ * follows (put_s8e); code 0 is never written. F_EXT: a second byte follows with the rare flags (bits 8-11 here, bits 0-3
  * there). A usual tick: one byte (F_IMU, F_FRESH as the command says, the jitter) and six. */
 enum {
     F_IMU = 1u << 0,
@@ -51,6 +58,8 @@ enum {
 #define DT_SHIFT 5u
 #define DT_BIAS 3
 #define DT_ESC 7u
+/* a residual the flags byte holds: [-2, 3], codes 1..6 (code 0 is never written) */
+#define dt_codable(dt) ((uint32_t)((dt) + DT_BIAS - 1) < DT_ESC - 1u)
 /* The first byte of a ToF sample / flow frame: what follows it */
 enum {
     TOF_COUNT = 1u << 0,   /* the distance as a u16 count (else the float's 4 bytes) */
@@ -117,7 +126,7 @@ static uint32_t align4(uint32_t n) { return (n + 3u) & ~3u; }
 static uint32_t params_block_bytes(void) { return REC_HDR + align4(40u + (uint32_t)sizeof(hf_flight_params_t)) + 4u; }
 static uint32_t data_need(const hf_recorder_config_t *c) {
     /* the block closes after the tick that fills it, or up to REC_DEFER_MAX ticks later */
-    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX + 8u + 4u;
+    return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + REC_CLOSE_WAIT_MAX) * REC_TICK_MAX + 8u + 4u;
 }
 static uint32_t snap_need(void) { return REC_HDR + REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t)) + 4u; }
 
@@ -139,9 +148,10 @@ static void snapshot_crc_step(hf_recorder_t *r, uint32_t max_bytes);
 static void seal_step(hf_recorder_t *r, uint32_t max_words);
 
 /* Drop the oldest block. */
-static void evict_one(hf_recorder_t *r) {
-    if (r->snap_pending && r->tail == r->snap_blk) snapshot_crc_step(r, 0xFFFFFFFFu);
-    if (r->seal_pending && r->tail == r->seal_blk) seal_step(r, 0xFFFFFFFFu);
+HF_COLD static void evict_one(hf_recorder_t *r) {
+    /* a block whose CRC is still being worked is dropped unsealed: nobody will read it */
+    if ((r->snap_pending || r->snap_copy_due) && r->tail == r->snap_blk) r->snap_pending = r->snap_copy_due = false;
+    if (r->seal_pending && r->tail == r->seal_blk) r->seal_pending = false;
     r->tail += block_size_at(r, r->tail);
     r->nblocks--;
     r->evicted_blocks++;
@@ -279,7 +289,7 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     if (!mem || !c || !f || ((uintptr_t)mem & 3u) != 0u) return false;
     /* a block's payload length is a u16: block_bytes plus the state header and one tick's worst case */
     if (c->season > HF_REC_SEASON_MAX || c->block_bytes < 64u ||
-        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + 2u * REC_DEFER_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
+        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + REC_CLOSE_WAIT_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
         (c->snapshot_chunk & 3u) != 0u || (c->snapshot_every > 0u && c->snapshot_chunk == 0u))
         return false;
     if (!(c->gyro_lsb_rads > 0.0f) || !(c->acc_lsb_ms2 > 0.0f) || !(c->tof_lsb_m > 0.0f)) return false;
@@ -302,9 +312,14 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     return true;
 }
 
+/* hf_command_t as the words the change test compares; the fresh byte is masked out. */
+#define CMD_WORDS (sizeof(hf_command_t) / 4u)
+_Static_assert(sizeof(hf_command_t) % 4u == 0u, "hf_command_t is compared as words");
+
 /* Word copy (both 4-byte aligned): on the M4 48 words per pass, four LDM/STM pairs of twelve
  * registers, then 12 per pass (a snapshot, ~3.2 KB: 16 + 2 passes, ~200 instructions; measured
  * ~285 with 24 words per pass). */
+
 static void copy_words(void *dst, const void *src, uint32_t n) {
     uint32_t *d = dst;
     const uint32_t *s = src;
@@ -367,12 +382,13 @@ static void open_data_block(hf_recorder_t *r) {
     w[8] = (uint32_t)r->tof_prev | ((uint32_t)r->rel_prev << 16) | ((uint32_t)r->squal_prev << 24);
     w[9] = (uint32_t)r->fresh_prev | ((uint32_t)r->pred_mask << 8) | ((uint32_t)r->cfg.season << 16);
     w[10] = r->cfg.digest ? 1u : 0u;
+    copy_words(w + 11, &r->cmd_prev, CMD_WORDS); /* the body the block's command changes are against */
     r->wp += REC_STATE;
-    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* predictor costs, IMU count, previous command */
+    zero_words(&r->bs, (uint32_t)sizeof(r->bs) / 4u); /* predictor costs, IMU count */
     r->open = true;
 }
 
-static void write_snapshot(hf_recorder_t *r);
+static void reserve_snapshot(hf_recorder_t *r);
 
 /* Finish a closed data block's CRC: its remaining words, at most max_words of them, then (when
  * they are done) its header words and the CRC word, as block_seal does. */
@@ -393,7 +409,8 @@ __attribute__((noinline)) static void seal_step(hf_recorder_t *r, uint32_t max_w
 }
 
 /* Close the open data block: pad, digest, a provisional header (the block's size is readable by
- * the ring and the dump at once); the CRC's rest and the final header wait for seal_step. */
+ * the ring and the dump at once); the CRC's rest and the final header wait for seal_step. When a
+ * snapshot is due, its block is reserved after this one (the copy waits for a tick with room). */
 static void close_data_block(hf_recorder_t *r) {
     if (r->seal_pending) seal_step(r, 0xFFFFFFFFu); /* never two at once */
     uint8_t *p = (uint8_t *)r->ring + r->wp;
@@ -425,9 +442,12 @@ static void close_data_block(hf_recorder_t *r) {
         for (int c = 0; c < HF_REC_IMU_CH; ++c) m |= (uint32_t)(r->bs.cost_season[c] < r->bs.cost_prev[c]) << c;
     }
     r->pred_mask = (uint8_t)m;
-    if (r->cfg.snapshot_every > 0u && ++r->blocks_since_snap >= r->cfg.snapshot_every) {
+    /* a snapshot when due, once the previous one's CRC is done (tick_tail works it off in the
+     * ticks' spare room; until then the snapshot waits a block) */
+    if (r->cfg.snapshot_every > 0u && ++r->blocks_since_snap >= r->cfg.snapshot_every && !r->snap_pending &&
+        !r->snap_copy_due) {
         r->blocks_since_snap = 0u;
-        write_snapshot(r);
+        reserve_snapshot(r); /* its copy on a later tick with room (tick_tail) */
     }
 }
 
@@ -448,45 +468,53 @@ static void snapshot_crc_step(hf_recorder_t *r, uint32_t max_bytes) {
     }
 }
 
-/* The state after the tick just logged: replay loads it and continues with the next tick. */
-static void write_snapshot(hf_recorder_t *r) {
-    if (r->snap_pending) snapshot_crc_step(r, 0xFFFFFFFFu); /* never two at once */
+/* A snapshot block after the block just closed: its provisional header (the block's size is
+ * readable by the ring and the dump at once) and its place; the state is copied into it on a later
+ * tick (copy_snapshot), whose next tick it names. The close and the copy together are more than
+ * a tick has room for; replay starts from the snapshot's tick wherever the block lies. */
+HF_COLD static void reserve_snapshot(hf_recorder_t *r) {
     ring_reserve(r, r->need_snap);
-    uint32_t blk = r->head;
-    uint32_t size = (uint32_t)sizeof(hf_flight_t);
-    uint32_t len = REC_SNAP_HDR + align4(size);
+    const uint32_t blk = r->head;
+    const uint32_t len = REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t));
     uint32_t *p = r->ring + ((blk + REC_HDR) >> 2);
-    p[0] = r->tick_index;
-    p[1] = size;
+    p[0] = 0xFFFFFFFFu; /* no tick yet */
+    p[1] = (uint32_t)sizeof(hf_flight_t);
     p[2] = 0u;
-    copy_words(p + 3, r->flight, size / 4u);
-    if (size & 3u) {
-        uint32_t w = 0u;
-        memcpy(&w, (const uint8_t *)r->flight + (size & ~3u), size & 3u);
-        p[3 + size / 4u] = w;
-    }
-    /* provisional header: the block's size is readable (ring, dump) before its CRC is done */
     RW(r, blk) = header_w0(HF_REC_SNAPSHOT);
     RW(r, blk + 4u) = r->seq;
     RW(r, blk + 8u) = len << 16;
     RW(r, blk + REC_HDR + len) = 0u;
     r->snap_blk = blk;
     r->snap_len = len;
-    r->snap_done = 0u;
-    r->snap_crc = 0xFFFFFFFFu;
-    r->snap_pending = true;
+    r->snap_copy_due = true;
+    r->snap_copy_wait = 0u;
     r->head = blk + REC_HDR + len + 4u;
     r->nblocks++;
     r->seq++;
+}
+
+/* The state after the tick just logged into the reserved snapshot block: replay loads it and
+ * continues with the next tick. Its CRC follows in the ticks' spare room (snapshot_crc_step). */
+HF_COLD static void copy_snapshot(hf_recorder_t *r) {
+    const uint32_t size = (uint32_t)sizeof(hf_flight_t);
+    uint32_t *p = r->ring + ((r->snap_blk + REC_HDR) >> 2);
+    p[0] = r->tick_index;
+    copy_words(p + 3, r->flight, size / 4u);
+    if (size & 3u) {
+        uint32_t w = 0u;
+        memcpy(&w, (const uint8_t *)r->flight + (size & ~3u), size & 3u);
+        p[3 + size / 4u] = w;
+    }
+    r->snap_done = 0u;
+    r->snap_crc = 0xFFFFFFFFu;
+    r->snap_copy_due = false;
+    r->snap_pending = true;
 }
 
 /* --- one tick ----------------------------------------------------------------------------- */
 
 _Static_assert(REC_SNAP_HDR + sizeof(hf_flight_t) + 3u < 0x10000u, "a snapshot's payload length is a u16");
 
-/* hf_command_t as the words the change test compares; the fresh byte is masked out. */
-#define CMD_WORDS (sizeof(hf_command_t) / 4u)
-_Static_assert(sizeof(hf_command_t) % 4u == 0u, "hf_command_t is compared as words");
 
 static uint32_t cmd_word(const hf_command_t *c, size_t i) {
     uint32_t w;
@@ -510,7 +538,7 @@ _Static_assert(sizeof(hf_command_t) == 19u * 4u && offsetof(hf_command_t, reques
 
 /* The fields that changed (mask: bit k, field k's word; command_mask): a 19-bit mask in 3 bytes,
  * then each changed field, 1 byte for the u8s, 4 for the floats (replay.py decodes it). */
-static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *c, uint32_t mask) {
+__attribute__((noinline)) static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *c, uint32_t mask) {
     put_u16(p, mask);
     p[2] = (uint8_t)(mask >> 16);
     p += 3;
@@ -525,17 +553,17 @@ static uint8_t *write_command(hf_recorder_t *r, uint8_t *p, const hf_command_t *
             p += 4;
         }
     }
-    copy_words(&r->bs.cmd_prev, c, CMD_WORDS); /* all its bytes, as an assignment copied them */
+    copy_words(&r->cmd_prev, c, CMD_WORDS); /* all its bytes, as an assignment copied them */
     return p;
 }
 
-/* Which fields of c differ from the block's previous command: bit k for word k, words 0 and 5
- * masked to their u8 field (the padding is not a field); one pass, unrolled. */
-static uint32_t command_mask(const hf_recorder_t *r, const hf_command_t *c) {
+/* Which fields of c differ from the previous command: bit k for word k, words 0 and 5 masked to
+ * their u8 field (the padding is not a field). Only until the recorder is in step with the flight's
+ * own compare (hf_flight_t.cmd_changed): its first fresh tick. */
+HF_COLD __attribute__((noinline)) static uint32_t command_mask(const hf_recorder_t *r, const hf_command_t *c) {
     uint32_t mask = 0u;
-#pragma GCC unroll 18
     for (uint32_t k = 0; k < CMD_WORDS; ++k) {
-        uint32_t d = cmd_word(c, k) ^ cmd_word(&r->bs.cmd_prev, k);
+        uint32_t d = cmd_word(c, k) ^ cmd_word(&r->cmd_prev, k);
         if (k == 0u) d &= CMD_REQUEST_MASK;
         if (k == 5u) d &= CMD_KIND_MASK;
         mask |= (uint32_t)(d != 0u) << k;
@@ -572,48 +600,98 @@ static uint32_t digest_tick(uint32_t h, const hf_flight_t *f, const hf_output_t 
     return h;
 }
 
-/* The end of every tick: count it; a full block's close (now or on a later quiet tick), then a
- * pending seal step or snapshot CRC chunk. block_work: a block was opened or closed on this tick. */
-static void tick_tail(hf_recorder_t *r, bool busy, bool flow_step, bool block_work) {
+/* The recorder's deferred work in the room a tick has left: HF_TICK_BUDGET (flight.h) less the
+ * flight's load for the tick (hf_flight_t.tick_load: its scheduled items and this function's
+ * coding of what arrived). Costs are instructions on the Cortex-M4 beyond a usual tick's
+ * (docs/firmware-port.md, measured); the work that does not fit waits. */
+#define REC_COST_PREDICT 20u   /* costing the two predictors on a sample (the next block's choice) */
+#define REC_COST_CATCH_UP 100u  /* the CRC's catch-up of a tick */
+#define REC_COST_CLOSE 350u    /* a full block's close and the next one's open */
+#define REC_COST_SNAPSHOT 340u /* a snapshot's copy, with a close */
+#define REC_COST_SEAL_STEP 30u   /* a seal step's own */
+#define REC_COST_SEAL_FINISH 70u /* and the header's seal with its last words */
+#define REC_COST_CRC_STEP 90u /* a snapshot CRC step's own (the block's seal with its last words) */
+#define REC_COST_CRC_WORD 18u  /* a CRC word (seal or snapshot) */
+
+static int32_t tick_room(const hf_recorder_t *r) {
+    return (int32_t)HF_TICK_BUDGET - (r->flight ? (int32_t)r->flight->tick_load : 0);
+}
+
+/* The room a tick needs for the CRC's catch-up: its cost, and a pending seal's smallest step
+ * besides (the seal goes first: a seal starved by the catch-ups would be finished whole by the
+ * next close). */
+static int32_t catch_up_room(const hf_recorder_t *r) {
+    return (int32_t)REC_COST_CATCH_UP + (r->seal_pending ? (int32_t)(REC_COST_SEAL_STEP + 2u * REC_COST_CRC_WORD) : 0);
+}
+
+/* the open block is full or fills on this tick by its tick count: its close goes first, and the
+ * predictor costing and CRC catch-up leave it their room */
+static bool close_due(const hf_recorder_t *r) {
+    return r->wp - (r->blk + REC_HDR) >= r->cfg.block_bytes || r->n_ticks + 1u >= r->cfg.block_ticks;
+}
+
+/* The end of every tick: count it; a full block's close, then a pending seal step, then a
+ * reserved snapshot's copy or as much of its CRC as fits. Each waits for a tick with room for it;
+ * a close at most REC_CLOSE_WAIT_MAX ticks (data_need has room for the ticks in between), a seal
+ * 2 x REC_DEFER_MAX, a snapshot's copy REC_SNAP_WAIT_MAX (then they run anyway); a snapshot's CRC has no
+ * deadline (the next snapshot is reserved only after it). room: what is left of the tick (tick_room, less this
+ * tick's own long coding); block_work: a block was opened on this tick. */
+static void tick_tail(hf_recorder_t *r, int32_t room, bool block_work) {
     r->n_ticks++;
     r->tick_index++;
     uint32_t bytes = r->wp - (r->blk + REC_HDR);
     if (bytes >= r->cfg.block_bytes || r->n_ticks >= r->cfg.block_ticks) {
-        /* full: seal it (a snapshot after it when one is due) and open the next block now, or on
-         * a later quiet tick (REC_DEFER_MAX; data_need has room for the ticks in between) */
-        if (!busy || (r->close_deferred >= REC_DEFER_MAX && !flow_step) ||
-            r->close_deferred >= 2u * REC_DEFER_MAX) {
-            const uint32_t seq = r->seq;
-            close_data_block(r);
-            if (r->seq == seq + 1u) open_data_block(r); /* after a snapshot: at the next tick's start */
+        /* (not while the previous block's seal is pending: that goes first, else the close
+         * would finish it whole) */
+        if ((room >= (int32_t)REC_COST_CLOSE && !r->seal_pending) || r->close_deferred >= REC_CLOSE_WAIT_MAX) {
+            close_data_block(r); /* and a snapshot's block reserved after it when one is due */
+            open_data_block(r);
             r->close_deferred = 0u;
+            room -= (int32_t)REC_COST_CLOSE;
             block_work = true;
         } else {
             r->close_deferred++;
         }
     }
-    /* a closed block's seal (the rest of its CRC, 8 words a tick, and its header), then a
-     * snapshot's CRC, a chunk a tick, on ticks without the block work and not busy (after
-     * REC_DEFER_MAX ticks on any tick without a flow frame's step, after twice that on any tick);
-     * one of the two a tick */
-    bool sealed_now = false;
     if (r->seal_pending && !block_work) {
-        if (!busy || (r->seal_deferred >= REC_DEFER_MAX && !flow_step) || r->seal_deferred >= 2u * REC_DEFER_MAX) {
+        /* as many words as fit (the header's seal with the last of them, when that fits too), or
+         * REC_SEAL_WORDS when it waited too long */
+        const uint32_t left = (r->seal_end - r->seal_crc_wp) >> 2;
+        const int32_t avail = room - (int32_t)REC_COST_SEAL_STEP;
+        uint32_t words = avail > 0 ? (uint32_t)avail / REC_COST_CRC_WORD : 0u;
+        bool step = words > 0u;
+        if (words >= left) { /* all of them: only with the header's seal too (else one is kept) */
+            const bool finish = avail >= (int32_t)(left * REC_COST_CRC_WORD + REC_COST_SEAL_FINISH);
+            words = finish ? left : (left > 0u ? left - 1u : 0u);
+            step = finish || words > 0u;
+        }
+        if (step) {
+            seal_step(r, words);
+            r->seal_deferred = 0u;
+            room -= (int32_t)(REC_COST_SEAL_STEP + words * REC_COST_CRC_WORD +
+                              (r->seal_pending ? 0u : REC_COST_SEAL_FINISH));
+        } else if (r->seal_deferred >= 2u * REC_DEFER_MAX) {
             seal_step(r, REC_SEAL_WORDS);
             r->seal_deferred = 0u;
-            sealed_now = true;
+            room = 0;
         } else {
             r->seal_deferred++;
         }
     }
-    if (r->snap_pending && !sealed_now) {
-        if ((!busy && !block_work) || (r->snap_deferred >= REC_DEFER_MAX && !flow_step) ||
-            r->snap_deferred >= 2u * REC_DEFER_MAX) {
-            snapshot_crc_step(r, r->cfg.snapshot_chunk);
-            r->snap_deferred = 0u;
+    if (r->snap_copy_due && !block_work) {
+        /* the state into the reserved snapshot block: on a tick with room (nothing waits for it
+         * but the next snapshot), or anyway once it waited REC_SNAP_WAIT_MAX ticks */
+        if (room >= (int32_t)REC_COST_SNAPSHOT || r->snap_copy_wait >= REC_SNAP_WAIT_MAX) {
+            copy_snapshot(r);
+            room -= (int32_t)REC_COST_SNAPSHOT;
         } else {
-            r->snap_deferred++;
+            r->snap_copy_wait++;
         }
+        return; /* its CRC from the next tick */
+    }
+    if (r->snap_pending && room >= (int32_t)(REC_COST_CRC_STEP + REC_COST_CRC_WORD)) {
+        /* as many words as fit */
+        snapshot_crc_step(r, 4u * (((uint32_t)room - REC_COST_CRC_STEP) / REC_COST_CRC_WORD));
     }
 }
 
@@ -660,16 +738,16 @@ HF_REC_INLINE uint8_t *code_offset(uint8_t *p, uint32_t t_us, uint32_t tick_t_us
 }
 
 /* A sample whose six channels are all counts: the next block's predictor costing (one channel a
- * sample, not on a flow frame's step: the flight's heaviest ticks), six residual bytes (ESC8 for a
+ * sample, not on a tick without room for it), six residual bytes (ESC8 for a
  * residual outside [-127, 127]), then each wide residual's count (2 bytes), and the predictors'
  * state. Returns the next byte. */
 __attribute__((noinline)) static uint8_t *code_imu_counts(hf_recorder_t *r, uint8_t *p, const int32_t cnt[HF_REC_IMU_CH],
-                                                          bool flow_step, uint32_t *escapes) {
+                                                          bool no_costing, uint32_t *escapes) {
     const uint32_t season = r->cfg.season;
     const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
     const bool warm = season > 0u && count >= season;
     const uint32_t use_season = warm ? r->pred_mask : 0u;
-    if (warm && !flow_step) cost_predictors(r, cnt, hpos, 0u);
+    if (warm && !no_costing) cost_predictors(r, cnt, hpos, 0u);
     uint32_t wide = 0u; /* residuals outside [-127, 127] (bit c) */
 #pragma GCC unroll 6
     for (int c = 0; c < HF_REC_IMU_CH; ++c) {
@@ -742,45 +820,63 @@ __attribute__((noinline)) static uint8_t *code_flow(hf_recorder_t *r, uint8_t *p
  * frame came; a fresh command whose body did not change, a heartbeat, is only its flag); true, a
  * tick with a ToF sample or a flow frame, with or without such a command (the caller has compared
  * the body). */
-HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh, const hf_output_t *out,
-                                 const bool arrivals) {
+HF_REC_INLINE bool log_lean_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd, uint32_t cmask,
+                                 bool fresh, const hf_output_t *out, const bool arrivals) {
     const int32_t imu_off = (int32_t)(in->imu_t_us - in->t_us);
     const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
-    if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || (uint32_t)(dt + DT_BIAS) >= DT_ESC)
+    if (!r->open || !in->imu_new || r->n_events || imu_off != r->imu_off_prev || !dt_codable(dt))
         return false;
     int32_t cnt[HF_REC_IMU_CH];
     if (imu_counts(r, in, cnt) != 0u) return false;
     const bool tof = arrivals && in->tof_new, flow = arrivals && in->flow_new;
-    const uint8_t tick_work = r->flight ? r->flight->tick_work : 0u;
-    const bool flow_step = (tick_work & 1u) != 0u;
+    /* a changed command: its coding is beyond what a usual tick's budget holds (the recorder's
+     * deferred work waits for the next ticks) */
+    int32_t room = arrivals && cmask ? 0 : tick_room(r);
+    const bool tight = room < (int32_t)REC_COST_PREDICT || close_due(r); /* no predictor costing */
+    if (!tight) room -= (int32_t)REC_COST_PREDICT;
     uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
     const uint32_t flags = F_IMU | (tof ? F_TOF : 0u) | (flow ? F_FLOW : 0u) | (fresh ? F_FRESH : 0u);
     p0[0] = (uint8_t)(flags | ((uint32_t)(dt + DT_BIAS) << DT_SHIFT));
     r->t_prev = in->t_us;
     r->fresh_prev = fresh ? 1u : 0u;
     uint32_t esc = r->escapes; /* (in a register where the ToF and flow coders may add to it) */
-    uint8_t *p = code_imu_counts(r, p0 + 1, cnt, flow_step, arrivals ? &esc : &r->escapes);
+    uint8_t *p = p0 + 1;
+    if (arrivals && cmask) {
+        p0[0] |= (uint8_t)F_EXT;
+        p0[1] = (uint8_t)(F_CMD >> 8);
+        p++;
+    }
+    p = code_imu_counts(r, p, cnt, tight, arrivals ? &esc : &r->escapes);
     if (arrivals) {
         if (tof) p = code_tof(r, p, in, &esc);
         if (flow) p = code_flow(r, p, in, &esc);
+        if (cmask) p = write_command(r, p, cmd, cmask);
         r->escapes = esc;
     }
     const uint32_t new_bytes = (uint32_t)(p - p0);
     r->wp += new_bytes;
-    if (!flow_step) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+    if (room >= catch_up_room(r) && !close_due(r)) {
+        crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+        room -= (int32_t)REC_COST_CATCH_UP;
+    }
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
-    tick_tail(r, tof || flow || tick_work != 0u, flow_step, false);
+    tick_tail(r, room, false);
     return true;
 }
 
 __attribute__((noinline)) static bool log_usual_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
                                                      const hf_output_t *out) {
-    return log_lean_tick(r, in, fresh, out, false);
+    return log_lean_tick(r, in, NULL, 0u, fresh, out, false);
 }
 
 __attribute__((noinline)) static bool log_arrival_tick(hf_recorder_t *r, const hf_input_t *in, bool fresh,
                                                        const hf_output_t *out) {
-    return log_lean_tick(r, in, fresh, out, true);
+    return log_lean_tick(r, in, NULL, 0u, fresh, out, true);
+}
+
+__attribute__((noinline)) static bool log_command_tick(hf_recorder_t *r, const hf_input_t *in, const hf_command_t *cmd,
+                                                       uint32_t cmask, const hf_output_t *out) {
+    return log_lean_tick(r, in, cmd, cmask, true, out, true);
 }
 
 /* noinline: as hf_flight_step (flight.c), between a port's two timer reads */
@@ -790,18 +886,20 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     static const hf_command_t zero_cmd;
     if (!cmd) cmd = &zero_cmd;
     const uint8_t fresh = cmd->fresh ? 1u : 0u;
-    uint32_t cmd_diff = 0u;
+    uint32_t cmask = 0u;
     if (fresh) {
         /* The command's body is what the flight software reads only on a fresh tick
-         * (hf_commander_update): it is stored when it changed on a fresh tick, and replay feeds
-         * the last stored body on the other ticks (the digest proves that is all it read). Here
-         * only whether it changed (word 0: the request and its padding, not the fresh byte); the
-         * general path works out which fields. */
-        cmd_diff = (cmd_word(cmd, 0) ^ cmd_word(&r->bs.cmd_prev, 0)) & 0xFFFFFF00u;
-        for (uint32_t k = 1; k < CMD_WORDS; ++k) cmd_diff |= cmd_word(cmd, k) ^ cmd_word(&r->bs.cmd_prev, k);
+         * (hf_commander_update): it is stored when it changed on a fresh tick (the changed
+         * fields), and replay feeds the last stored body on the other ticks (the digest proves
+         * that is all it read). The flight compared it with the last fresh body already
+         * (hf_flight_t.cmd_changed, the same fields): once cmd_prev is that body (after the
+         * first fresh tick) its mask is the recorder's (~110 instructions saved). */
+        cmask = r->cmd_synced && r->flight ? r->flight->cmd_changed : command_mask(r, cmd);
+        r->cmd_synced = r->flight != NULL; /* after this tick cmd_prev is this body, as cmd_last is */
     }
-    if (!cmd_diff && (!in->tof_new && !in->flow_new ? log_usual_tick(r, in, fresh != 0u, out)
-                                                                : log_arrival_tick(r, in, fresh != 0u, out)))
+    if (cmask ? log_command_tick(r, in, cmd, cmask, out)
+              : !in->tof_new && !in->flow_new ? log_usual_tick(r, in, fresh != 0u, out)
+                                              : log_arrival_tick(r, in, fresh != 0u, out))
         return;
     /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
      * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
@@ -809,9 +907,8 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
      * (tick_work: a flow frame's step or a ToF sample), or (for the seal below) whose own coding
      * was long (a command change, events, raw samples): those are the heaviest ticks. At most
      * REC_DEFER_MAX ticks (then the work runs anyway). */
-    bool busy = in->tof_new || in->flow_new || (r->flight && r->flight->tick_work != 0u);
-    const bool flow_step = r->flight && (r->flight->tick_work & 1u) != 0u; /* the flight's largest item */
-    bool block_work = !r->open; /* a block opens (after a snapshot) or closes on this tick */
+    int32_t room = tick_room(r);
+    bool block_work = !r->open; /* the first block opens on this tick */
     if (block_work) open_data_block(r);
 
     /* what is unusual about this tick */
@@ -829,20 +926,19 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     if (in->tof_new) flags |= F_TOF;
     if (in->flow_new) flags |= F_FLOW;
     if (fresh) flags |= F_FRESH;
-    uint32_t cmask = 0u;
-    if (cmd_diff) {
-        flags |= F_CMD;
-        cmask = command_mask(r, cmd);
-    }
+    if (cmask) flags |= F_CMD;
     if (r->n_events) flags |= F_EVENT;
-    if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) busy = true;
+    /* a long coding (raw samples, a changed command, events): beyond what the flight counted */
+    if (flags & (F_IMU_RAW | F_CMD | F_EVENT)) room = 0;
+    const bool tight = room < (int32_t)REC_COST_PREDICT || close_due(r); /* no predictor costing */
+    if (!tight) room -= (int32_t)REC_COST_PREDICT;
 
     uint8_t *const p0 = (uint8_t *)r->ring + r->wp;
     uint8_t *p = p0;
     uint32_t esc = r->escapes;
     const int32_t dt = (int32_t)(in->t_us - r->t_prev - r->cfg.tick_us);
     r->t_prev = in->t_us;
-    const uint32_t dt_code = (uint32_t)(dt + DT_BIAS) < DT_ESC ? (uint32_t)(dt + DT_BIAS) : DT_ESC;
+    const uint32_t dt_code = dt_codable(dt) ? (uint32_t)(dt + DT_BIAS) : DT_ESC;
     if (flags >> 8) {
         p[0] = (uint8_t)(flags | F_EXT | (dt_code << DT_SHIFT));
         p[1] = (uint8_t)(flags >> 8);
@@ -860,7 +956,7 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
             r->imu_off_prev = imu_off;
         }
         if (!rawmask) {
-            p = code_imu_counts(r, p, cnt, flow_step, &esc); /* the usual sample */
+            p = code_imu_counts(r, p, cnt, tight, &esc); /* the usual sample */
         } else {
             /* raw channels (off the count grid): the costing of the counted ones, ESC8 for each raw
              * channel and a wide residual, then in channel order a raw channel's float (4 bytes)
@@ -869,7 +965,7 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
             const uint32_t count = r->bs.imu_count, hpos = r->bs.hpos;
             const bool warm = season > 0u && count >= season;
             const uint32_t use_season = warm ? r->pred_mask : 0u;
-            if (warm && !flow_step) cost_predictors(r, cnt, hpos, rawmask);
+            if (warm && !tight) cost_predictors(r, cnt, hpos, rawmask);
             uint32_t wide = 0u;
             *p++ = (uint8_t)rawmask;
             for (int c = 0; c < HF_REC_IMU_CH; ++c) {
@@ -920,14 +1016,18 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
     r->escapes = esc;
     const uint32_t new_bytes = (uint32_t)(p - p0);
     r->wp += new_bytes;
-    /* this tick's words and some of the lag; none on a flow frame's step (the flight's heaviest
-     * ticks) nor on a tick whose own coding was long (a command change, events, raw samples: up
-     * to REC_TICK_MAX bytes): the next ticks catch up (REC_CRC_WORDS more than their own each) */
-    if (!flow_step && !(flags & (F_IMU_RAW | F_CMD | F_EVENT))) crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+    /* this tick's words and some of the lag, where the tick has room for it (not on a tick whose
+     * own coding was long: a command change, events, raw samples, up to REC_TICK_MAX bytes), leaving
+     * a pending seal its step's room first (catch_up_room): the next ticks catch up (REC_CRC_WORDS
+     * more than their own each) */
+    if (room >= catch_up_room(r) && !close_due(r)) {
+        crc_catch_up(r, (new_bytes >> 2) + 1u + REC_CRC_WORDS);
+        room -= (int32_t)REC_COST_CATCH_UP;
+    }
 
     if (r->cfg.digest && r->flight) r->digest_h = digest_tick(r->digest_h, r->flight, out);
 
-    tick_tail(r, busy, flow_step, block_work);
+    tick_tail(r, room, block_work);
 }
 
 void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
@@ -944,6 +1044,7 @@ void hf_recorder_event(hf_recorder_t *r, uint8_t code, uint32_t value) {
 void hf_recorder_finish(hf_recorder_t *r) {
     if (!r->ok) return;
     if (r->open && r->n_ticks > 0u) close_data_block(r);
+    if (r->snap_copy_due) copy_snapshot(r);
     if (r->seal_pending) seal_step(r, 0xFFFFFFFFu);
     if (r->snap_pending) snapshot_crc_step(r, 0xFFFFFFFFu);
 }

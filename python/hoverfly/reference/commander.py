@@ -135,6 +135,10 @@ class Commander:
     has_time: bool = False
     land_timer_s: float = 0.0
     operator_rate: list = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    # deferred requests (the budgeted schedule): the rates integrated from their arrival times
+    deferred: bool = False
+    op_t_us: int = 0
+    op_pending: list = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     lateral_engaged: bool = False
     link_hold: bool = False
     airborne: bool = False
@@ -214,6 +218,14 @@ class Commander:
             if self.mode == MODE_FLYING:
                 if self.activity != REQ_OPERATOR:
                     self._start_activity(REQ_OPERATOR)
+                    self.operator_rate = [0.0, 0.0, 0.0, 0.0]
+                    self.op_pending = [0.0, 0.0, 0.0, 0.0]
+                    self.op_t_us = self.now_us
+                elif self.deferred:
+                    # the rates so far up to this request's arrival (negative past it)
+                    dt = m.us_diff_s(self.now_us, self.op_t_us)
+                    self.op_pending = [self.op_pending[i] + self.operator_rate[i] * dt for i in range(4)]
+                    self.op_t_us = self.now_us
                 self.operator_rate = [m.clampf(c.rate[i], -p.max_rate_ms, p.max_rate_ms) for i in range(3)]
                 self.operator_rate.append(m.clampf(c.rate[3], -p.max_yaw_rate_rads, p.max_yaw_rate_rads))
 
@@ -246,7 +258,7 @@ class Commander:
         phi, dphi, ddphi = ramped_phase(t, 2.0 * m.PI / period, self.p.ramp_s)
         self.traj_phase = phi
         sn, cs = m.sincos(phi)
-        s2, c2 = m.sincos(2.0 * phi)
+        s2, c2 = 2.0 * sn * cs, 1.0 - 2.0 * sn * sn  # sin and cos of 2 phi (the double angle, as commander.c)
         if c.traj_kind == TRAJ_FIGURE8:
             hw, hh = 0.5 * c.traj_b_m[0], 0.5 * c.traj_b_m[2]
             sp.pos_m = [A[0] + hw * sn, A[1], A[2] + hh * s2]
@@ -292,19 +304,41 @@ class Commander:
             self._start_activity(REQ_HOLD)
             self._hold_at(end, yaw)
 
-    def update(self, cmd: Command | None, nav: Nav, dt: float, now_us: int) -> None:
-        """Process a command (if any), advance the state machine and the setpoint to tick time
-        now_us; timers are (int32)(now - start) differences of the tick clock, as in C."""
-        p = self.p
+    def _start_clock(self, now_us: int) -> None:
         if not self.has_time:
             self.has_time = True
             self.last_fresh_us = now_us
             self.activity_start_us = now_us
         self.now_us = now_us
-        if cmd is not None and cmd.fresh:
-            self.last_fresh_us = now_us
-            self.link_hold = False
-            self._handle_request(cmd, nav)
+
+    def heartbeat(self, now_us: int) -> None:
+        """hf_commander_heartbeat: a packet arrived (the link watchdog)."""
+        self._start_clock(now_us)
+        self.last_fresh_us = now_us
+        self.link_hold = False
+
+    def request(self, cmd: Command, nav: Nav, t_us: int) -> None:
+        """hf_commander_request: the command's request, as of its arrival time t_us."""
+        self._start_clock(t_us)
+        self._handle_request(cmd, nav)
+
+    def receive(self, cmd: Command | None, nav: Nav, now_us: int) -> None:
+        """hf_commander_receive: a fresh command's heartbeat and request (nothing otherwise)."""
+        if cmd is None or not cmd.fresh:
+            return
+        self.heartbeat(now_us)
+        self.request(cmd, nav, now_us)
+
+    def update(self, cmd: Command | None, nav: Nav, dt: float, now_us: int) -> None:
+        """Process a command (if any), advance the state machine and the setpoint to tick time
+        now_us; timers are (int32)(now - start) differences of the tick clock, as in C."""
+        self.receive(cmd, nav, now_us)
+        self.advance(nav, dt, now_us)
+
+    def advance(self, nav: Nav, dt: float, now_us: int) -> None:
+        """hf_commander_advance: the state machine and the setpoint to now_us, dt after the last."""
+        p = self.p
+        self._start_clock(now_us)
         self.since_fresh_s = m.us_diff_s(now_us, self.last_fresh_us)
         in_air = self.mode == MODE_TAKEOFF or self.mode == MODE_FLYING
         if in_air and p.link_land_s > 0.0 and self.since_fresh_s > p.link_land_s:
@@ -347,11 +381,18 @@ class Commander:
             elif self.activity == REQ_TRAJECTORY:
                 self._traj_setpoint()
             elif self.activity == REQ_OPERATOR and not self.link_hold:
+                if self.deferred:  # the rates' integral up to now from their arrival times
+                    dt_op = m.us_diff_s(now_us, self.op_t_us)
+                    d = [self.op_pending[i] + self.operator_rate[i] * dt_op for i in range(4)]
+                    self.op_pending = [0.0, 0.0, 0.0, 0.0]
+                    self.op_t_us = now_us
+                else:
+                    d = [self.operator_rate[i] * dt for i in range(4)]
                 for i in range(3):
-                    sp.pos_m[i] += self.operator_rate[i] * dt
+                    sp.pos_m[i] += d[i]
                     sp.vel_ms[i] = self.operator_rate[i]
                     sp.acc_ms2[i] = 0.0
-                sp.yaw_rad = m.wrap_pi(sp.yaw_rad + self.operator_rate[3] * dt)
+                sp.yaw_rad = m.wrap_pi(sp.yaw_rad + d[3])
                 sp.yaw_rate_rads = self.operator_rate[3]
             else:
                 sp.vel_ms = [0.0, 0.0, 0.0]

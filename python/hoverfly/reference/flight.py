@@ -25,8 +25,8 @@ from .altitude import Altitude, AltitudeParams
 from .attitude import Attitude, AttitudeParams
 from .attitude_control import AttitudeControl, AttitudeControlParams
 from .calibration import NUM_MODULES, Calibration
-from .commander import (MODE_DISARMED, MODE_FLYING, MODE_LANDED, MODE_LANDING, MODE_TAKEOFF, Command, Commander,
-                        CommanderParams, Nav)
+from .commander import (MODE_DISARMED, MODE_FLYING, MODE_LANDED, MODE_LANDING, MODE_TAKEOFF, REQ_DISARM, REQ_NONE,
+                        Command, Commander, CommanderParams, Nav)
 from .drive import Drive, DriveParams
 from .lateral import Lateral, LateralParams
 from .mm_flow import FlowMeasurement, FlowParams, FlowTrig, GyroHistory
@@ -43,6 +43,17 @@ EXT_VEL_TAU_S = 0.02
 EXT_MAX_GAP_S = 0.1
 FLOW_MAX_WAIT = 1  # HF_FLOW_MAX_WAIT: busy ticks a flow frame's steps wait at most
 TOF_MAX_WAIT = 4  # HF_TOF_MAX_WAIT: ticks a ToF sample waits at most for a free tick
+
+# The budgeted schedule (params.outer_ticks > 1, flight.c plan_item): a tick's deferrable work and
+# its cost in Cortex-M4 instructions beyond a usual tick's (flight.h HF_WORK_*, HF_TICK_BUDGET;
+# flight.c HF_COST_*, HF_WAIT_*): the same integers, so the twin takes the same decisions.
+WORK_FLOW, WORK_TOF, WORK_COMMANDER, WORK_POSITION, WORK_REQUEST = 1, 2, 4, 8, 16
+TICK_BUDGET = 500
+COST_FLOW_IN, COST_TOF_IN, COST_FRESH_IN, COST_CHANGED_IN = 60, 260, 0, 440
+COST_FLOW_INTEGRATE, COST_FLOW_MEASURE, COST_FLOW_UPDATE, COST_TOF = 380, 420, 370, 210
+COST_REQUEST, COST_COMMANDER, COST_POSITION = 280, 380, 370
+WAIT_FLOW, WAIT_TOF, WAIT_REQUEST, WAIT_OUTER = 1, 4, 2, 3
+RESERVE_TICKS = 8  # HF_RESERVE_TICKS: every this many ticks only the items that waited their limit
 
 STACK_PAPER, STACK_HOVERFLY = 0, 1
 FAULT_NONE, FAULT_TILT, FAULT_NONFINITE, FAULT_ALLOCATION = 0, 1, 2, 3
@@ -88,6 +99,7 @@ class FlightParams:
     safety: SafetyParams
     cal: Calibration
     nav_source: float = 0.0  # 0 onboard estimates, 1 external pose
+    outer_ticks: float = 1.0  # ticks per run of the commander and the position controller (flight.c)
 
     @classmethod
     def from_flat(cls, flat: Mapping[str, Any]) -> "FlightParams":
@@ -99,7 +111,8 @@ class FlightParams:
                    attitude_control=AttitudeControlParams.from_flat(flat),
                    allocate=AllocateParams.from_flat(flat), drive=DriveParams.from_flat(flat),
                    safety=SafetyParams.from_flat(flat), cal=Calibration.from_flat(flat),
-                   nav_source=float(np.asarray(flat.get("nav_source", 0.0)).ravel()[0]))
+                   nav_source=float(np.asarray(flat.get("nav_source", 0.0)).ravel()[0]),
+                   outer_ticks=float(np.asarray(flat.get("outer_ticks", 1.0)).ravel()[0]))
 
 
 @dataclass
@@ -184,6 +197,24 @@ class Flight:
         self.pending_tof_t_us = 0
         self.pending_tof_distance_m = 0.0
         self.tick_work = 0
+        self.tick_load = 0
+        # the budgeted schedule (outer_ticks > 1): the commander's and the controller's clocks, a
+        # latched request
+        ot = p.outer_ticks
+        self.outer_every = (int(ot) if ot < 16.0 else 16) if ot >= 2.0 else 1
+        self.cmd.deferred = self.outer_every > 1
+        self.outer_since = 0
+        self.outer_dt_s = 0.0
+        self.pos_due = False
+        self.pos_wait = 0
+        self.pos_dt_s = 0.0
+        self.req_pending = False
+        self.req_wait = 0
+        self.req_t_us = 0
+        self.req_cmd = Command()
+        self.cmd_last = Command()  # the last fresh command's body (command_changed in flight.c)
+        self.cmd_changed = 0  # the changed fields' mask (flight.c)
+        self.chg_run = 0  # ticks in a row with a changed command (up to 2)
         self.pending_flow_squal = 0
         self.pending_flow_dx = 0
         self.pending_flow_dy = 0
@@ -231,16 +262,106 @@ class Flight:
         self.last_flow_t_us = t_us
         self.has_last_flow = True
 
-    def _flow_update(self, on_ground: bool, q_imu) -> None:
-        """flow_update in flight.c: step 2, the measurement and the lateral update (a tick later)."""
+    def _flow_measure(self, on_ground: bool, q_imu) -> None:
+        """flow_measure in flight.c: the budgeted schedule's step 2, the measurement (the lateral
+        covariance brought up to now first)."""
         p = self.p
         self.flow_stage = 0
         if on_ground:
             return
+        self.lat.propagate()
         self.flow_meas = flow_measure(p.flow, p.cal, self.pending_flow_dx, self.pending_flow_dy,
                                       self.pending_flow_squal, self.pending_flow_window_s, self.pending_flow_w_int,
                                       self.att.rate_rads, self.alt.z_m, q_imu, trig=self.flow_trig)
+        self.flow_stage = 3
+
+    def _flow_lateral_update(self, on_ground: bool, q_imu) -> None:
+        """flow_lateral_update in flight.c: step 3, the lateral update."""
+        self.flow_stage = 0
+        if on_ground:
+            return
         self.lat.update(self.flow_meas, q_imu, self.alt.zdot_ms)
+
+    def _flow_update(self, on_ground: bool, q_imu) -> None:
+        """flow_update in flight.c: the paper stack's step 2, the measurement and the update."""
+        self._flow_measure(on_ground, q_imu)
+        if self.flow_stage == 3:
+            self._flow_lateral_update(on_ground, q_imu)
+
+    def _command_changed(self, c: Command) -> int:
+        """command_changed in flight.c: the fields (all but fresh) that differ from the last fresh
+        body's, as a mask: bit k for word k of hf_command_t (each element of an array its own word,
+        request and traj_kind one word each); 0 when the body is the same."""
+        def words(x: Command) -> list:
+            out = []
+            for k, v in vars(x).items():
+                if k != "fresh":
+                    out.extend(v if isinstance(v, (list, tuple)) else [v])
+            return out
+
+        mask = 0
+        for k, (a, b) in enumerate(zip(words(c), words(self.cmd_last))):
+            if a != b:
+                mask |= 1 << k
+        if mask:
+            self.cmd_last = Command(**{k: (list(v) if isinstance(v, list) else v) for k, v in vars(c).items()})
+        return mask
+
+    def _flow_next_step(self, on_ground: bool, q_imu) -> None:
+        """flow_next_step in flight.c: the pending frame's next step."""
+        if self.flow_stage == 1:
+            self._flow_integrate(on_ground)
+        elif self.flow_stage == 3:
+            self._flow_lateral_update(on_ground, q_imu)
+        elif self.outer_every > 1:
+            self._flow_measure(on_ground, q_imu)
+        else:
+            self._flow_update(on_ground, q_imu)
+
+    @staticmethod
+    def _item_cost(item: int, stage: int) -> int:
+        """item_cost in flight.c."""
+        if item == WORK_FLOW:
+            return COST_FLOW_INTEGRATE if stage == 1 else COST_FLOW_MEASURE if stage == 2 else COST_FLOW_UPDATE
+        return {WORK_TOF: COST_TOF, WORK_REQUEST: COST_REQUEST, WORK_COMMANDER: COST_COMMANDER,
+                WORK_POSITION: COST_POSITION}.get(item, 0)
+
+    def _plan_item(self, inp: Input, request_in: bool, load: int) -> int:
+        """plan_item in flight.c: the tick's one deferrable item (WORK_*, 0 for none): the previous
+        frame's lateral update on a frame's arrival, an item that waited its limit (longer after
+        changed commands), then (but on every RESERVE_TICKS-th tick) the first that fits the budget
+        beside what arrived."""
+        if inp.flow_new and self.flow_stage == 3:
+            return WORK_FLOW
+        every = self.outer_every
+        stage = 1 if inp.flow_new else self.flow_stage
+        cmd_due = self.outer_since >= every
+        req = self.req_pending and not request_in
+        x = self.chg_run
+        if stage != 0 and not inp.flow_new and (stage == 1 or self.flow_wait >= WAIT_FLOW + x):
+            return WORK_FLOW
+        if self.tof_pending and self.tof_wait >= WAIT_TOF + x:
+            return WORK_TOF
+        if req and self.req_wait >= WAIT_REQUEST + x:
+            return WORK_REQUEST
+        if cmd_due and self.outer_since >= every + WAIT_OUTER + x:
+            return WORK_COMMANDER
+        if self.pos_due and self.pos_wait >= WAIT_OUTER + x:
+            return WORK_POSITION
+        if load >= TICK_BUDGET or self.ticks % RESERVE_TICKS == 0:
+            return 0
+        room = TICK_BUDGET - load
+        if stage != 0 and self._item_cost(WORK_FLOW, stage) <= room:
+            return WORK_FLOW
+        if self.tof_pending and COST_TOF <= room:
+            return WORK_TOF
+        if req and COST_REQUEST <= room:
+            return WORK_REQUEST
+        if cmd_due and COST_COMMANDER <= room:
+            return WORK_COMMANDER
+        if self.pos_due and COST_POSITION <= room:
+            return WORK_POSITION
+        return 0
 
     def _state_finite(self) -> bool:
         fin = m.isfinite
@@ -276,8 +397,8 @@ class Flight:
                 self.nonfinite_inputs += 1
         q_imu = self.att.q
         self.q_thrust = m.q_mul(q_imu, self.q_trim)
-        # --- external pose: kept whatever nav_source is, used only with nav_source 1 ---
-        if inp.ext_new:
+        # --- external pose: only with nav_source 1, its only use (flight.c) ---
+        if inp.ext_new and p.nav_source > 0.5:
             if m.q_isfinite(tuple(inp.ext_quat)) and all(m.isfinite(v) for v in inp.ext_pos_m):
                 qe = m.q_normalize(tuple(inp.ext_quat))
                 sdt = m.us_diff_s(inp.ext_t_us, self.ext_t_us) if self.has_ext else 0.0
@@ -301,9 +422,11 @@ class Flight:
         thrust_axis = m.q_body_z_in_world(self.q_thrust)
         on_ground = self.cmd.on_ground()
 
-        # --- the measurements' work (flight.c): a flow frame's step or a ToF sample per tick; a
-        # ToF sample waits for a tick without a flow step
-        busy_in = inp.tof_new or inp.flow_new or (command is not None and bool(command.fresh))
+        # --- the tick's deferrable work (flight.c): the paper stack's schedule (outer_ticks 1: a
+        # flow frame's step or a ToF sample per tick, a ToF sample waits for a tick without a flow
+        # step, the outer loop every tick) or the budgeted one (plan_item)
+        fresh_in = command is not None and bool(command.fresh)
+        busy_in = inp.tof_new or inp.flow_new or fresh_in
         if inp.tof_new:
             if not self.tof_pending:
                 self.tof_wait = 0
@@ -311,16 +434,70 @@ class Flight:
             self.pending_tof_t_us = inp.tof_t_us
             self.pending_tof_distance_m = inp.tof_distance_m
             self.pending_tof_reliability = inp.tof_reliability
-        # the ToF sample first, unless a flow frame has waited long enough
-        flow_forced = self.flow_stage != 0 and self.flow_wait >= FLOW_MAX_WAIT
-        # a ToF sample may run on its own arrival tick
-        tof_now = self.tof_pending and ((not inp.flow_new and not flow_forced) or self.tof_wait >= TOF_MAX_WAIT)
-        flow_step = self.flow_stage != 0 and (flow_forced or (not busy_in and not tof_now))
-        if self.flow_stage != 0 and not flow_step:
-            self.flow_wait += 1
-        if self.tof_pending and not tof_now:
-            self.tof_wait += 1
-        self.tick_work = (1 if flow_step else 0) | (2 if tof_now else 0)
+        scheduled = self.outer_every > 1
+        self.outer_dt_s += dt
+        self.pos_dt_s += dt
+        if self.outer_since < 255:
+            self.outer_since += 1
+        fresh_cost = 0
+        self.cmd_changed = self._command_changed(command) if fresh_in else 0
+        self.chg_run = 0 if not self.cmd_changed else min(self.chg_run + 1, 2)
+        if fresh_in:
+            fresh_cost = COST_CHANGED_IN if scheduled and self.cmd_changed else COST_FRESH_IN
+        load = (COST_FLOW_IN if inp.flow_new else 0) + (COST_TOF_IN if inp.tof_new else 0) + fresh_cost
+        outer_now = pos_now = True
+        req_now = False
+        if not scheduled:
+            # the ToF sample first, unless a flow frame has waited long enough; a ToF sample may
+            # run on its own arrival tick
+            flow_forced = self.flow_stage != 0 and self.flow_wait >= FLOW_MAX_WAIT
+            tof_now = self.tof_pending and ((not inp.flow_new and not flow_forced) or self.tof_wait >= TOF_MAX_WAIT)
+            flow_step = self.flow_stage != 0 and (flow_forced or (not busy_in and not tof_now))
+            if self.flow_stage != 0 and not flow_step:
+                self.flow_wait += 1
+            if self.tof_pending and not tof_now:
+                self.tof_wait += 1
+            self.tick_work = (WORK_FLOW if flow_step else 0) | (WORK_TOF if tof_now else 0)
+            self.tick_load = (load + ((COST_FLOW_INTEGRATE if self.flow_stage == 1 else COST_FLOW_MEASURE + COST_FLOW_UPDATE)
+                                      if flow_step else 0) + (COST_TOF if tof_now else 0))
+        else:
+            # a request latched for a tick with room; the heartbeat and a disarm at once, and
+            # nothing of a request latched before the disarm
+            request_in = fresh_in and command.request not in (REQ_NONE, REQ_DISARM)
+            if fresh_in and command.request == REQ_DISARM:
+                self.req_pending = False
+            if request_in:
+                if self.req_pending:
+                    self.cmd.request(self.req_cmd, self.nav, self.req_t_us)  # never two
+                self.req_cmd = Command(**{k: (list(v) if isinstance(v, list) else v)
+                                          for k, v in vars(command).items()})
+                self.req_t_us = inp.t_us
+                self.req_pending = True
+                self.req_wait = 0
+            item = self._plan_item(inp, request_in, load)
+            flow_step = item == WORK_FLOW
+            tof_now = item == WORK_TOF
+            req_now = item == WORK_REQUEST
+            outer_now = item == WORK_COMMANDER
+            pos_now = item == WORK_POSITION
+            self.tick_work = item
+            self.tick_load = load + self._item_cost(item, 1 if inp.flow_new and self.flow_stage != 3 else self.flow_stage)
+            if self.tof_pending and not tof_now:
+                self.tof_wait += 1
+            if self.req_pending and not req_now and not request_in:
+                self.req_wait += 1
+            if self.pos_due and not pos_now:
+                self.pos_wait += 1
+        outer_dt, pos_dt = self.outer_dt_s, self.pos_dt_s
+        if outer_now:
+            self.outer_since = 0
+            self.outer_dt_s = 0.0
+            if scheduled:
+                self.pos_due = True
+        if pos_now:
+            self.pos_dt_s = 0.0
+            self.pos_due = False
+            self.pos_wait = 0
 
         # --- altitude ---
         if tof_now:
@@ -352,24 +529,25 @@ class Flight:
             self.lat.reset(self.lat.pos_m[0], self.lat.pos_m[1])  # velocity 0, position kept
         else:
             self.lat.predict(dt, m.div(thrust_axis[0] * thrust_prev, mass), m.div(thrust_axis[1] * thrust_prev, mass))
-        # a flow frame over two ticks (flight.c): its first or second step
-        if flow_step:
-            if self.flow_stage == 2:
-                self._flow_update(on_ground, q_imu)
-            else:
-                self._flow_integrate(on_ground)
+        # a flow frame over two ticks (flight.c): its first or second step (with the budgeted
+        # schedule, of the frame arriving on this tick when one does)
+        flow_new_step = flow_step and scheduled and inp.flow_new and self.flow_stage != 3
+        if flow_step and not (scheduled and inp.flow_new):
+            self._flow_next_step(on_ground, q_imu)
         if inp.flow_new:
             # a new frame before the previous one is done: the previous one is finished first
-            if self.flow_stage == 1:
-                self._flow_integrate(on_ground)
-            if self.flow_stage == 2:
-                self._flow_update(on_ground, q_imu)
+            while self.flow_stage != 0:
+                self._flow_next_step(on_ground, q_imu)
             self.pending_flow_t_us = inp.flow_t_us
             self.pending_flow_dx = inp.flow_dx
             self.pending_flow_dy = inp.flow_dy
             self.pending_flow_squal = inp.flow_squal
             self.flow_stage = 1  # its first step on a later tick
             self.flow_wait = 0
+            if flow_new_step:
+                self._flow_integrate(on_ground)  # or now
+        elif scheduled and self.flow_stage != 0:
+            self.flow_wait += 1  # ticks since the frame arrived
         if not on_ground:
             self.lat.integrate(dt)
 
@@ -381,9 +559,22 @@ class Flight:
             nav.pos_m = [self.ext_pos_m[0] - self.ext_origin_m[0], self.ext_pos_m[1] - self.ext_origin_m[1],
                          self.ext_pos_m[2]]
             nav.vel_ms = list(self.ext_vel_ms)
-        nav.yaw_rad = m.q_yaw(self.q_thrust)  # roll/pitch: derived on the host (euler_rad)
+        # the yaw only where the commander reads it; roll/pitch: derived on the host (euler_rad)
+        if outer_now or req_now or (fresh_in and not scheduled):
+            nav.yaw_rad = m.q_yaw(self.q_thrust)
         mode_before = self.cmd.mode
-        self.cmd.update(command, nav, dt, inp.t_us)
+        if not scheduled:
+            self.cmd.receive(command, nav, inp.t_us)
+        else:
+            if fresh_in:
+                self.cmd.heartbeat(inp.t_us)
+            if fresh_in and command.request == REQ_DISARM:
+                self.cmd.request(command, nav, inp.t_us)
+            if req_now:
+                self.cmd.request(self.req_cmd, nav, self.req_t_us)
+                self.req_pending = False
+        if outer_now:
+            self.cmd.advance(nav, outer_dt, inp.t_us)
         if self.cmd.mode == MODE_TAKEOFF and mode_before != MODE_TAKEOFF:
             # take-off: lateral origin here, integrators empty, faults cleared (no fast-gain
             # restart: in flight the accelerometer sees the thrust axis, not gravity)
@@ -393,6 +584,7 @@ class Flight:
             if self.has_ext:
                 self.ext_origin_m = [self.ext_pos_m[0], self.ext_pos_m[1]]
             self.pos_ctl.reset()
+            self.pos_ctl.q_des = self.q_thrust  # until the controller's first run
             self.fault = FAULT_NONE
 
         # --- control ---
@@ -402,7 +594,10 @@ class Flight:
         if in_air:
             lateral = self.cmd.lateral_engaged
             integrate = lateral and mode != MODE_LANDING
-            self.pos_ctl.update(self.cmd.sp, nav, self.q_thrust, lateral, integrate, dt)
+            if pos_now:
+                self.pos_ctl.update(self.cmd.sp, nav, self.q_thrust, lateral, integrate, pos_dt)
+            else:
+                self.pos_ctl.thrust(self.cmd.sp, nav, thrust_axis)  # its vertical loop now
             w_des = m.q_rotate_inv_z(self.q_thrust, self.cmd.sp.yaw_rate_rads)
             self.att_ctl.update(self.q_thrust, self.att.rate_rads, self.pos_ctl.q_des, w_des)
             tau = m.v3_add(self.att_ctl.torque_nm, tuple(p.cal.torque_trim_nm))

@@ -29,6 +29,7 @@ class LateralParams:
     bias_noise_ms2: float
     p0_bias_ms2: float
     max_bias_ms2: float
+    cov_lazy: float = 0.0  # 1: predict leaves the covariance to propagate() (lateral.h)
 
     @classmethod
     def from_flat(cls, flat, prefix="lateral"):
@@ -54,6 +55,8 @@ class Lateral:
     Pvb: list = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]])
     Pbb: list = field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]])
     heading_cs: list = field(default_factory=lambda: [1.0, 0.0])
+    cov_dt_s: float = 0.0  # cov_lazy: the time the covariance has not been propagated over
+    cov_q2: float = 0.0    # and those predicts' process noise, (accel_noise_ms2 dt)^2 each
 
     @classmethod
     def init(cls, p: LateralParams) -> "Lateral":
@@ -77,23 +80,18 @@ class Lateral:
         self.pos_m = [x_m, y_m]
         self.P = [[self.p.p0_v_m2s2, 0.0], [0.0, self.p.p0_v_m2s2]]
         self.Pvb = [[0.0, 0.0], [0.0, 0.0]]  # the bias and Pbb are kept
+        self.cov_dt_s = 0.0
+        self.cov_q2 = 0.0
         self.since_update_s = 0.0
         self.valid = True
 
-    def predict(self, dt: float, ax: float, ay: float) -> None:
-        damp = 1.0 - self.p.drag_per_s * dt
+    def _propagate_cov(self, dt: float, damp: float, q2: float) -> None:
+        """propagate_cov in lateral.c: the covariance over dt, damping damp, process noise q2."""
         c, sn = self.heading_cs
-        bias = self._has_bias()
-        if bias:
-            b = self.bias_ms2
-            ax += c * b[0] - sn * b[1]
-            ay += sn * b[0] + c * b[1]
-        self.v_ms = [self.v_ms[0] * damp + ax * dt, self.v_ms[1] * damp + ay * dt]
-        q = self.p.accel_noise_ms2 * dt
         d2 = damp * damp
         p01 = self.P[0][1] * d2
-        self.P = [[self.P[0][0] * d2 + q * q, p01], [p01, self.P[1][1] * d2 + q * q]]
-        if bias:
+        self.P = [[self.P[0][0] * d2 + q2, p01], [p01, self.P[1][1] * d2 + q2]]
+        if self._has_bias():
             Pvb, Pbb = self.Pvb, self.Pbb
             M = [[Pvb[i][0] * c - Pvb[i][1] * sn, Pvb[i][0] * sn + Pvb[i][1] * c] for i in range(2)]
             N = [[c * Pbb[0][j] - sn * Pbb[1][j] for j in range(2)],
@@ -108,9 +106,34 @@ class Lateral:
             self.Pvb = [[damp * Pvb[i][j] + dt * N[i][j] for j in range(2)] for i in range(2)]
             qb2 = self.p.bias_noise_ms2 * self.p.bias_noise_ms2 * dt
             self.Pbb = [[Pbb[0][0] + qb2, Pbb[0][1]], [Pbb[1][0], Pbb[1][1] + qb2]]
+
+    def predict(self, dt: float, ax: float, ay: float) -> None:
+        damp = 1.0 - self.p.drag_per_s * dt
+        c, sn = self.heading_cs
+        if self._has_bias():
+            b = self.bias_ms2
+            ax += c * b[0] - sn * b[1]
+            ay += sn * b[0] + c * b[1]
+        self.v_ms = [self.v_ms[0] * damp + ax * dt, self.v_ms[1] * damp + ay * dt]
+        q = self.p.accel_noise_ms2 * dt
+        if self.p.cov_lazy > 0.5:
+            self.cov_dt_s += dt
+            self.cov_q2 += q * q
+        else:
+            self._propagate_cov(dt, damp, q * q)
         self.since_update_s += dt
         if self.since_update_s > self.p.stale_s:
             self.valid = False
+
+    def propagate(self) -> None:
+        """hf_lateral_propagate: the covariance over the predicts since the last propagation, as
+        one step of their summed time with their summed process noise (cov_lazy)."""
+        if not self.cov_dt_s > 0.0:
+            return
+        dt = self.cov_dt_s
+        self._propagate_cov(dt, 1.0 - self.p.drag_per_s * dt, self.cov_q2)
+        self.cov_dt_s = 0.0
+        self.cov_q2 = 0.0
 
     def update(self, meas: FlowMeasurement, q: m.Quat, vz_ms: float) -> bool:
         self.last_status = meas.status

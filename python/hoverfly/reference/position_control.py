@@ -55,6 +55,7 @@ class PositionControl:
     yaw_sp_rad: float = 0.0
     sin_half_yaw: float = 0.0
     cos_half_yaw: float = 1.0
+    f_des: tuple = (0.0, 0.0, 0.0)  # the last update's desired specific force (thrust() between updates)
 
     @classmethod
     def init(cls, p: PositionControlParams) -> "PositionControl":
@@ -67,6 +68,17 @@ class PositionControl:
         self.acc_des_ms2 = [0.0, 0.0, 0.0]
         self.thrust_n = 0.0
         self.saturated = False
+        self.f_des = (0.0, 0.0, 0.0)
+
+    def thrust(self, sp: Setpoint, nav: Nav, bz) -> None:
+        """hf_position_control_thrust: between updates, the vertical loop on this tick's estimate
+        and the thrust for the current attitude (the horizontal force and q_des the update's)."""
+        p = self.p
+        az = sp.acc_ms2[2] + p.kp_z * (sp.pos_m[2] - nav.pos_m[2]) + p.kd_z * (sp.vel_ms[2] - nav.vel_ms[2]) + self.integral[2]
+        az = m.clampf(az, -p.max_accel_z_ms2, p.max_accel_z_ms2)
+        fz = max(az + m.GRAVITY_MS2, 0.1 * m.GRAVITY_MS2)
+        thrust = p.mass_kg * (self.f_des[0] * bz[0] + self.f_des[1] * bz[1] + fz * bz[2])
+        self.thrust_n = m.clampf(thrust, 0.0, p.max_thrust_n)
 
     def update(self, sp: Setpoint, nav: Nav, q: m.Quat, lateral: bool, integrate: bool, dt: float) -> None:
         p = self.p
@@ -111,6 +123,7 @@ class PositionControl:
             fy *= k
             sat = True
         f = (fx, fy, fz)
+        self.f_des = f
         thrust = p.mass_kg * m.v3_dot(f, m.q_body_z_in_world(q))
         if thrust > p.max_thrust_n or thrust < 0.0:
             thrust = m.clampf(thrust, 0.0, p.max_thrust_n)
