@@ -125,8 +125,8 @@ typedef struct {
      * and its header: on a later quiet tick, not on the tick that closes it and opens the next) */
     bool seal_pending;
     uint32_t seal_blk, seal_end, seal_crc_wp, seal_crc;
-    /* ticks a due snapshot CRC chunk / block close / pending seal has waited (ToF or flow on them) */
-    uint32_t snap_deferred, close_deferred, seal_deferred;
+    /* ticks a due block close / pending seal has waited for a tick with room */
+    uint32_t close_deferred, seal_deferred;
     bool cmd_synced;            /* cmd_prev is the flight's last fresh command (hf_flight_t.cmd_last):
                                    its cmd_changed then says which fields of a fresh command changed */
     /* events queued for the next tick */
