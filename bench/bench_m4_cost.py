@@ -15,6 +15,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from hoverfly import firmware_cost, m4, replay
 
 
@@ -30,6 +32,51 @@ def recorder_sweep(workdir: Path, seconds: float = 40.0) -> list:
     return rows
 
 
+# the budgeted schedule's items (flight.h HF_WORK_*) and the constants they are planned with: the
+# twin's copies of flight.c's HF_COST_* (tests/test_twin.py checks the twin takes the same decisions)
+ITEMS = {1: "flow step", 2: "ToF sample", 4: "commander", 8: "position controller", 16: "request"}
+
+
+def item_costs(workdir: Path) -> dict:
+    """What flight.c's schedule costs are measured from: on the four simulator streams (seed 0) the
+    flight step of each kind of tick against a flying tick with nothing arrived and no item (its
+    median; the fixed work): the largest excess per item (a flow step by the stage it did), per
+    arrival without an item, and the fixed work's own spread."""
+    from hoverfly.reference import flight as ref
+
+    lay = m4.layout()
+    rows = []
+    for name in firmware_cost.SIM_COST_EXPERIMENTS:
+        st = firmware_cost.simulator_stream(workdir, name, flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST | m4.FLAG_STATE)
+        r = m4.run(workdir / f"items_{name}", st)
+        s = m4.decode_state(r.state_raw, lay)
+        rows.append(dict(step=r.instructions(r.step_counts), rec=r.instructions(r.rec_counts),
+                         work=s["tick_work"].astype(int), stage=s["flow_stage"].astype(int),
+                         flow=st.inputs["flow_new"].astype(bool), tof=st.inputs["tof_new"].astype(bool),
+                         changed=s["cmd_changed"] != 0, late=np.arange(r.n) > 700))
+    d = {k: np.concatenate([x[k] for x in rows]) for k in rows[0]}
+    quiet = ~d["flow"] & ~d["tof"] & ~d["changed"] & d["late"]
+    base = quiet & (d["work"] == 0)
+    b = float(np.median(d["step"][base]))
+    out = {"fixed_work": {"flight_step_median": b, "flight_step_max": int(d["step"][base].max()),
+                          "recorder_median": float(np.median(d["rec"][quiet & (d["work"] == 0)]))}}
+    kinds = {"gyro integral (with its frame's arrival)": (d["work"] == 1) & (d["stage"] == 2),
+             "flow measurement": quiet & (d["work"] == 1) & (d["stage"] == 3),
+             "lateral update": quiet & (d["work"] == 1) & (d["stage"] == 0) & ~d["flow"]}
+    for w, label in ITEMS.items():
+        if w != 1:
+            kinds[label] = quiet & (d["work"] == w) if w != 16 else d["work"] == w
+    kinds["ToF arrival, no item"] = d["tof"] & ~d["flow"] & ~d["changed"] & (d["work"] == 0) & d["late"]
+    kinds["changed command, no item"] = d["changed"] & (d["work"] == 0)
+    out["excess_over_fixed_work"] = {k: (int(d["step"][m].max() - b) if m.any() else None) for k, m in kinds.items()}
+    out["planned_with"] = {"budget": ref.TICK_BUDGET, "gyro integral": ref.COST_FLOW_INTEGRATE,
+                           "flow measurement": ref.COST_FLOW_MEASURE, "lateral update": ref.COST_FLOW_UPDATE,
+                           "ToF sample": ref.COST_TOF, "request": ref.COST_REQUEST, "commander": ref.COST_COMMANDER,
+                           "position controller": ref.COST_POSITION, "flow arrival": ref.COST_FLOW_IN,
+                           "ToF arrival": ref.COST_TOF_IN, "changed command": ref.COST_CHANGED_IN}
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", action="store_true")
@@ -43,6 +90,10 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="hf_bench_m4_") as tmp:
         r = firmware_cost.run(Path(tmp), seconds=a.seconds)
         r["recorder_vibration_sweep"] = recorder_sweep(Path(tmp))
+        try:
+            r["schedule_item_costs"] = item_costs(Path(tmp))
+        except Exception as e:  # the simulator is not built
+            r["schedule_item_costs"] = {"error": f"{type(e).__name__}: {e}"}
         if a.chart:
             firmware_cost.chart(r, a.chart)
     public = {k: v for k, v in r.items() if not k.startswith("_")}
@@ -113,6 +164,17 @@ def main() -> int:
     print(f"  test plant ({pl['stream']}): {pl['bytes_per_tick']} B/tick, {pl['seconds_in_200kb']} s in 200 KB")
     for row in r["recorder_vibration_sweep"]:
         print(f"  vibration x{row['vibration']:g}: {row['bytes_per_tick']} B/tick, {row['seconds_in_200kb']} s in 200 KB")
+    ic = r["schedule_item_costs"]
+    if "error" in ic:
+        print(f"schedule item costs: not measured ({ic['error']})")
+    else:
+        fw_ = ic["fixed_work"]
+        print(f"schedule (simulator streams): fixed work, flight step median {fw_['flight_step_median']:.0f} / max "
+              f"{fw_['flight_step_max']}, recorder median {fw_['recorder_median']:.0f}; budget "
+              f"{ic['planned_with']['budget']} beyond it")
+        for k, v in ic["excess_over_fixed_work"].items():
+            print(f"  {k:<42} largest excess {v if v is not None else '-':>5}")
+        print("  planned with: " + ", ".join(f"{k} {v}" for k, v in ic["planned_with"].items() if k != "budget"))
     return 0
 
 

@@ -200,9 +200,8 @@ static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
  * goes on a tick where its cost and the recorder's coding of what arrived fit HF_TICK_BUDGET
  * (flight.h); the recorder fits its own deferred work into what the tick leaves
  * (hf_flight_t.tick_load). Costs: each item's worst instruction count on the Cortex-M4 beyond a
- * flying tick without an item (measured on the four simulator streams of firmware_cost.py, from
- * the per-tick counts and tick_work: docs/firmware-port.md, the tenth round); the budget is 3,000
- * less that tick's ~2,475 and a margin. An item that has waited its limit runs on the next tick
+ * flying tick without an item, measured on the four simulator streams (bench/bench_m4_cost.py
+ * prints the measurement beside these); the budget is 3,000 less that tick's ~2,475 and a margin. An item that has waited its limit runs on the next tick
  * whatever the budget, so every latency is bounded. */
 enum {
     /* the recorder's coding of an arrival beyond a usual tick's, and the flight's own compare of
@@ -210,7 +209,7 @@ enum {
     HF_COST_FLOW_IN = 60u, HF_COST_TOF_IN = 260u, HF_COST_FRESH_IN = 0u, HF_COST_CHANGED_IN = 440u,
     /* the items */
     HF_COST_FLOW_INTEGRATE = 380u, HF_COST_FLOW_MEASURE = 420u, HF_COST_FLOW_UPDATE = 370u, HF_COST_TOF = 210u,
-    HF_COST_REQUEST = 280u, HF_COST_COMMANDER = 380u, HF_COST_POSITION = 370u,
+    HF_COST_REQUEST = 330u, HF_COST_COMMANDER = 380u, HF_COST_POSITION = 370u,
 };
 /* the ticks an item waits at most (then it runs on the next tick, whatever the budget) */
 #define HF_WAIT_FLOW 1u     /* since the frame arrived (frames are ~5 ticks apart at 100 Hz) */

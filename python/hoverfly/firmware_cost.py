@@ -520,6 +520,24 @@ def min_image_worst(mini: dict, prod: m4.Run) -> int:
                      / prod.counts_per_instruction))
 
 
+def simulator_stream(workdir: Path, experiment: str = "hover_5cm", seed: int = 0,
+                     flags: int = m4.FLAG_RECORDER | m4.FLAG_DIGEST) -> m4.Stream:
+    """The experiment flown with the C flight software (onboard) on the MuJoCo plant, written as an
+    M4 stream: its sensor samples as a board's driver makes them (replay.driver_grid), its commands
+    as the simulator sends them, its flight parameters, the recorder configured for its IMU."""
+    from . import experiments, replay
+    from . import firmware as fw
+
+    flight, _metrics = experiments.run(experiment, seed=seed, computer="onboard")
+    cfg = replay.recorder_config_for(flight.plant_params, flight.tick_hz)
+    # the matrices' columns by name ("field" / "field[i]"), as write_stream takes them
+    inputs = dict(zip(fw.input_columns(), replay.driver_grid(flight.raw["input"], cfg).T))
+    commands = dict(zip(fw.command_columns(), np.asarray(flight.commands).T))
+    rc = m4.RecorderConfig(**{k: v for k, v in cfg.items() if k in m4.RecorderConfig.__dataclass_fields__})
+    return m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", inputs, commands, flight.meta["flight_params"],
+                           flags=flags, recorder=rc)
+
+
 def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hover_5cm", seed: int = 0) -> dict:
     """Instructions per tick on the simulator's stream: the experiment flown with the C flight
     software (onboard) on the MuJoCo plant, its sensor samples as a board's driver makes them
@@ -528,17 +546,7 @@ def simulator_stream_cost(workdir: Path, build_dir: Path, experiment: str = "hov
     of the command), run on the M4 with the recorder. {"error": ...} where the simulator is not
     available."""
     try:
-        from . import experiments, replay
-        from . import firmware as fw
-
-        flight, _metrics = experiments.run(experiment, seed=seed, computer="onboard")
-        cfg = replay.recorder_config_for(flight.plant_params, flight.tick_hz)
-        # the matrices' columns by name ("field" / "field[i]"), as write_stream takes them
-        inputs = dict(zip(fw.input_columns(), replay.driver_grid(flight.raw["input"], cfg).T))
-        commands = dict(zip(fw.command_columns(), np.asarray(flight.commands).T))
-        rc = m4.RecorderConfig(**{k: v for k, v in cfg.items() if k in m4.RecorderConfig.__dataclass_fields__})
-        st = m4.write_stream(Path(workdir) / f"sim_{experiment}.bin", inputs, commands,
-                             flight.meta["flight_params"], flags=m4.FLAG_RECORDER | m4.FLAG_DIGEST, recorder=rc)
+        st = simulator_stream(workdir, experiment, seed)
         r = m4.run(Path(workdir) / f"sim_{experiment}", st, image="hf_m4.elf", build_dir=build_dir)
         same = not m4.compare(r, m4.host_run(st, record=[]))  # every output, bit for bit
         mini = m4.run_min(Path(workdir) / f"sim_{experiment}_min", st, build_dir=build_dir)
