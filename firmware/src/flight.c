@@ -201,11 +201,12 @@ static void flow_update(hf_flight_t *f, bool on_ground, hf_quat_t q_imu) {
  * (flight.h); the recorder fits its own deferred work into what the tick leaves
  * (hf_flight_t.tick_load). Costs: each item's worst instruction count on the Cortex-M4 beyond a
  * flying tick without an item, measured on the four simulator streams (bench/bench_m4_cost.py
- * prints the measurement beside these); the budget is 3,000 less that tick's ~2,475 and a margin. An item that has waited its limit runs on the next tick
- * whatever the budget, so every latency is bounded. */
+ * prints the measurement beside these); the budget is 3,000 less that tick's ~2,475 and a
+ * margin. An item that has waited its limit runs on the next tick whatever the budget, so every
+ * latency is bounded. */
 enum {
-    /* the recorder's coding of an arrival beyond a usual tick's, and the flight's own compare of
-     * a fresh command's body (a changed body is the recorder's long coding) */
+    /* an arrival's own work beyond a flying tick's, the flight's and the recorder's coding of it
+     * (a heartbeat, a fresh command with the same body, is in the fixed work: 0) */
     HF_COST_FLOW_IN = 60u, HF_COST_TOF_IN = 260u, HF_COST_FRESH_IN = 0u, HF_COST_CHANGED_IN = 440u,
     /* the items */
     HF_COST_FLOW_INTEGRATE = 380u, HF_COST_FLOW_MEASURE = 420u, HF_COST_FLOW_UPDATE = 370u, HF_COST_TOF = 210u,
