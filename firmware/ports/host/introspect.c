@@ -211,6 +211,11 @@ HF_TABLE(hf_input_t, HF_INPUT_LIST, k_input)
     X(T, U8, traj_kind) X(T, FA, traj_a_m) X(T, FA, traj_b_m) X(T, F, traj_period_s)               \
     X(T, F, traj_transition_s) X(T, F, traj_yaw_per_rev) X(T, FA, rate)
 HF_TABLE(hf_command_t, HF_COMMAND_LIST, k_command)
+/* the same fields of an hf_command_t member m of another struct ("m.field") */
+#define HF_COMMAND_IN(T, X, m)                                                                     \
+    X(T, B, m.fresh) X(T, U8, m.request) X(T, FA, m.target_m) X(T, F, m.target_yaw_rad)            \
+    X(T, U8, m.traj_kind) X(T, FA, m.traj_a_m) X(T, FA, m.traj_b_m) X(T, F, m.traj_period_s)       \
+    X(T, F, m.traj_transition_s) X(T, F, m.traj_yaw_per_rev) X(T, FA, m.rate)
 
 #define HF_OUTPUT_LIST(T, X)                                                                       \
     X(T, FA, amplitude_v) X(T, FA, offset_v) X(T, F, phase_rad) X(T, FA, lift_n)                   \
@@ -246,11 +251,7 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     /* commander */                                                                                \
     X(T, SKIP, cmd.p) X(T, U8, cmd.mode) X(T, U8, cmd.activity) X(T, FA, cmd.sp.pos_m)              \
     X(T, FA, cmd.sp.vel_ms) X(T, FA, cmd.sp.acc_ms2) X(T, F, cmd.sp.yaw_rad)                       \
-    X(T, F, cmd.sp.yaw_rate_rads) X(T, B, cmd.traj.fresh) X(T, U8, cmd.traj.request)               \
-    X(T, FA, cmd.traj.target_m) X(T, F, cmd.traj.target_yaw_rad) X(T, U8, cmd.traj.traj_kind)      \
-    X(T, FA, cmd.traj.traj_a_m) X(T, FA, cmd.traj.traj_b_m) X(T, F, cmd.traj.traj_period_s)        \
-    X(T, F, cmd.traj.traj_transition_s) X(T, F, cmd.traj.traj_yaw_per_rev)                         \
-    X(T, FA, cmd.traj.rate)                                                                        \
+    X(T, F, cmd.sp.yaw_rate_rads) HF_COMMAND_IN(T, X, cmd.traj)                                    \
     X(T, F, cmd.t_activity_s) X(T, F, cmd.traj_phase) X(T, FA, cmd.start_m)                        \
     X(T, F, cmd.start_yaw_rad) X(T, F, cmd.goto_dur_s) X(T, F, cmd.goto_dyaw_rad) X(T, F, cmd.ground_z_m) X(T, F, cmd.since_fresh_s)                  \
     X(T, U32, cmd.now_us) X(T, U32, cmd.activity_start_us) X(T, U32, cmd.last_fresh_us)           \
@@ -280,14 +281,8 @@ HF_TABLE(hf_output_t, HF_OUTPUT_LIST, k_output)
     X(T, U8, pending_tof_reliability)            \
     X(T, U32, pending_tof_t_us) X(T, F, pending_tof_distance_m) X(T, U8, tick_work) X(T, U16, tick_load) X(T, U8, outer_every) X(T, U8, outer_since) X(T, F, outer_dt_s) \
     X(T, B, pos_due) X(T, U8, pos_wait) X(T, F, pos_dt_s) \
-    X(T, B, req_pending) X(T, U8, req_wait) X(T, U32, req_t_us) X(T, B, req_cmd.fresh)             \
-    X(T, U8, req_cmd.request) X(T, FA, req_cmd.target_m) X(T, F, req_cmd.target_yaw_rad)            \
-    X(T, U8, req_cmd.traj_kind) X(T, FA, req_cmd.traj_a_m) X(T, FA, req_cmd.traj_b_m)               \
-    X(T, F, req_cmd.traj_period_s) X(T, F, req_cmd.traj_transition_s) X(T, F, req_cmd.traj_yaw_per_rev) \
-    X(T, FA, req_cmd.rate) X(T, B, cmd_last.fresh) X(T, U8, cmd_last.request) X(T, FA, cmd_last.target_m)            \
-    X(T, F, cmd_last.target_yaw_rad) X(T, U8, cmd_last.traj_kind) X(T, FA, cmd_last.traj_a_m)      \
-    X(T, FA, cmd_last.traj_b_m) X(T, F, cmd_last.traj_period_s) X(T, F, cmd_last.traj_transition_s) \
-    X(T, F, cmd_last.traj_yaw_per_rev) X(T, FA, cmd_last.rate) X(T, U8, chg_run) X(T, U32, cmd_changed)              \
+    X(T, B, req_pending) X(T, U8, req_wait) X(T, U32, req_t_us) HF_COMMAND_IN(T, X, req_cmd)       \
+    HF_COMMAND_IN(T, X, cmd_last) X(T, U8, chg_run) X(T, U32, cmd_changed)                         \
     X(T, FA, ext_pos_m) X(T, Q, ext_quat) X(T, FA, ext_origin_m) X(T, FA, ext_vel_ms)            \
     X(T, Q, ext_q_now) X(T, U32, ext_t_us) X(T, B, has_ext)                                       \
     /* gyro history */                                                                             \
