@@ -22,10 +22,6 @@
 /* busy ticks a flow frame's steps wait at most (both together: 10 ms between frames at 100 Hz
  * leave ~5 ticks for its arrival and two steps) */
 #define HF_FLOW_MAX_WAIT 1u
-/* ticks the outer loop waits at most for a tick without other work, past its period */
-#define HF_OUTER_MAX_WAIT 4u
-/* ticks a latched command's request waits at most for a tick of its own */
-#define HF_REQ_MAX_WAIT 2u
 
 HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
     memset(p, 0, sizeof(*p));
@@ -99,12 +95,13 @@ HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         p->position.ki_xy = 15.0f;
         /* the commander and the position controller at 48 Hz, on ticks with room (the budgeted
          * schedule, below; between its runs the thrust follows the attitude, see
-         * hf_position_control_thrust): the position loop's bandwidth is ~1 Hz (kp_xy 12 /s^2;
-         * the vertical loop's kd_z 14 /s), and a 21 ms hold lags 2 Hz by 7 deg, while the
-         * attitude loop stays at 480 Hz. It is what brings the worst tick under 3,000
-         * instructions (docs/firmware-port.md, the tenth round: at 80 Hz a flow frame's three
-         * steps and the outer loop's two fill the ticks, too few are left for the recorder's
-         * block close; at 40 Hz the autonomous landings crash more often) */
+         * hf_position_control_thrust), while the attitude loop stays at 480 Hz. The robot
+         * description's lateral gains (60 / 15: ~8 rad/s) see a 21 ms hold, ~10 deg of lag: the
+         * hoverfly stack tracks a little worse for it (docs/firmware-port.md, the tenth round,
+         * measured). It is what brings the worst tick under 3,000 instructions: at 80 Hz a flow
+         * frame's three steps and the outer loop's two fill the ticks, too few are left for the
+         * recorder's block close; at 40 Hz (before the per-tick vertical loop) the autonomous
+         * landings crashed more often. outer_ticks 1: the whole controller at 480 Hz again */
         p->outer_ticks = 10.0f;
     }
 }
@@ -432,7 +429,7 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
     bool on_ground = hf_commander_on_ground(&f->cmd);
 
     /* --- the tick's deferrable work: the paper stack's schedule (outer_ticks 1) or the budgeted
-     * one (above plan_work). The paper's: the outer loop on every tick; no measurement step on a
+     * one (plan_item, above). The paper's: the outer loop on every tick; no measurement step on a
      * tick the recorder has more to code (a ToF sample or flow frame arrives, a radio packet), and
      * one a tick otherwise: a ToF sample on the next free tick (its own arrival tick counts as
      * free), a flow frame's two steps (flow_integrate, flow_update) on the free ticks after that;
@@ -543,10 +540,9 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
     } else {
         hf_lateral_predict(&f->lat, dt, thrust_axis.x * thrust_prev / mass, thrust_axis.y * thrust_prev / mass);
     }
-    /* the flow frame in flight: its first or second step (with the budgeted schedule, of the
-     * frame arriving on this tick when one does) */
-    /* (the budgeted schedule's step for a frame arriving now, unless it is the previous frame's
-     * update: that is done just below) */
+    /* the flow frame in flight: its next step; with the budgeted schedule a step planned on a
+     * frame's arrival tick is the new frame's integral (or the previous frame's update, which the
+     * loop below finishes) */
     const bool flow_new_step = flow_step && scheduled && in->flow_new && f->flow_stage != 3u;
     if (flow_step && !(scheduled && in->flow_new)) flow_next_step(f, on_ground, q_imu);
     if (in->flow_new) {

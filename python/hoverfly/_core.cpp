@@ -570,7 +570,8 @@ nb::bytes record_stream(nb::dict params, nb::handle inputs, nb::handle commands,
         } else if (!hf_recorder_init(rec.get(), mem.data(), mem.size() * 4, &cfg, flight.get())) {
             error = "hf_recorder_init failed: " + std::to_string(bytes) + " bytes is less than the " +
                     std::to_string(hf_recorder_min_bytes(&cfg)) + " this configuration needs, or the configuration "
-                    "is invalid (block_bytes 64..65207, block_ticks > 0, season <= 32, snapshot_chunk a multiple of 4)";
+                    "is invalid (block_bytes 64.." + std::to_string(HF_REC_BLOCK_BYTES_MAX) +
+                    ", block_ticks > 0, season <= 32, snapshot_chunk a multiple of 4)";
         } else {
             if (has_start) hf_recorder_event(rec.get(), HF_EVENT_START, start_value);
             const double *in_data = in_m.data(), *cmd_data = cmd_m.data();

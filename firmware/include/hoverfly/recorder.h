@@ -36,7 +36,7 @@
  * Cost: all per-tick work is incremental (the CRC runs a few words behind the writer, the tick's
  * words and 3 more a tick, none on a flow frame's step, so neither opening a block, whose state
  * header is written at once, nor closing one costs a pass over the block); a snapshot is a copy of
- * hf_flight_t, its CRC spread over the following ticks (snapshot_chunk bytes each).
+ * hf_flight_t, its CRC spread over the following ticks (at most snapshot_chunk bytes each).
  */
 #ifndef HOVERFLY_RECORDER_H
 #define HOVERFLY_RECORDER_H
@@ -53,6 +53,9 @@
 #define HF_REC_SNAPSHOT 3u
 #define HF_REC_END 4u
 
+/* the largest block_bytes: a block's payload length is a u16, with its state header and the
+ * ticks its close may wait (recorder.c checks the sum) */
+#define HF_REC_BLOCK_BYTES_MAX 59591u
 #define HF_REC_IMU_CH 6     /* gyro x y z, acc x y z */
 #define HF_REC_SEASON_MAX 32
 #define HF_REC_MAX_EVENTS 4
@@ -76,7 +79,8 @@ typedef struct {
     uint16_t season;          /* IMU seasonal predictor lag in samples: flapping repeats every
                                  16 ticks at 330 Hz / 480 Hz (11 strokes); 0 = previous sample only */
     uint16_t snapshot_every;  /* a state snapshot after every N data blocks; 0 = never */
-    uint16_t snapshot_chunk;  /* snapshot bytes CRC'd per tick (multiple of 4) */
+    uint16_t snapshot_chunk;  /* snapshot bytes CRC'd per tick at most (multiple of 4; fewer where
+                                 the tick has less room) */
     bool digest;              /* fold a digest of outputs and estimates into each data block */
 } hf_recorder_config_t;
 

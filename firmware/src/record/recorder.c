@@ -28,11 +28,11 @@
  * floats 24; ToF 11; flow 17; a full command 3 + 2 + 17 x 4 = 73; 4 events 21: 165 */
 #define REC_TICK_MAX 176u
 _Static_assert(HF_REC_MAX_EVENTS == 4 && sizeof(hf_command_t) == 76u, "REC_TICK_MAX counts these");
-#define REC_DEFER_MAX 8u     /* ticks a due block seal or snapshot CRC chunk waits for a quiet tick;
-                                then a seal waits only for a tick without a flow frame's step,
-                                up to twice as long (then it runs anyway) */
+#define REC_SEAL_WAIT_MAX 16u /* ticks a pending seal waits at most for a tick with room for a step */
 #define REC_CRC_WORDS 2u     /* words of CRC lag worked off per tick, besides the tick's own words */
 #define REC_CLOSE_WAIT_MAX 32u /* ticks a full block's close waits at most for a tick with room (data_need) */
+_Static_assert(HF_REC_BLOCK_BYTES_MAX == 0xFFFFu - REC_STATE - (1u + REC_CLOSE_WAIT_MAX) * REC_TICK_MAX - 16u,
+               "recorder.h's HF_REC_BLOCK_BYTES_MAX: a block's payload length is a u16");
 #define REC_SNAP_WAIT_MAX 480u /* ticks a reserved snapshot's copy waits at most for a tick with room (1 s) */
 #define REC_SEAL_WORDS 2u   /* words of a closed block's CRC a seal step that waited too long does */
 #define REC_SNAP_HDR 12u     /* next tick, state size, reserved */
@@ -125,7 +125,7 @@ static uint32_t align4(uint32_t n) { return (n + 3u) & ~3u; }
 
 static uint32_t params_block_bytes(void) { return REC_HDR + align4(40u + (uint32_t)sizeof(hf_flight_params_t)) + 4u; }
 static uint32_t data_need(const hf_recorder_config_t *c) {
-    /* the block closes after the tick that fills it, or up to REC_DEFER_MAX ticks later */
+    /* the block closes after the tick that fills it, or up to REC_CLOSE_WAIT_MAX ticks later */
     return REC_HDR + REC_STATE + (uint32_t)c->block_bytes + (1u + REC_CLOSE_WAIT_MAX) * REC_TICK_MAX + 8u + 4u;
 }
 static uint32_t snap_need(void) { return REC_HDR + REC_SNAP_HDR + align4((uint32_t)sizeof(hf_flight_t)) + 4u; }
@@ -289,7 +289,7 @@ HF_COLD bool hf_recorder_init(hf_recorder_t *r, void *mem, size_t bytes, const h
     if (!mem || !c || !f || ((uintptr_t)mem & 3u) != 0u) return false;
     /* a block's payload length is a u16: block_bytes plus the state header and one tick's worst case */
     if (c->season > HF_REC_SEASON_MAX || c->block_bytes < 64u ||
-        (uint32_t)c->block_bytes > 0xFFFFu - REC_STATE - (1u + REC_CLOSE_WAIT_MAX) * REC_TICK_MAX - 16u || c->block_ticks == 0u ||
+        (uint32_t)c->block_bytes > HF_REC_BLOCK_BYTES_MAX || c->block_ticks == 0u ||
         (c->snapshot_chunk & 3u) != 0u || (c->snapshot_every > 0u && c->snapshot_chunk == 0u))
         return false;
     if (!(c->gyro_lsb_rads > 0.0f) || !(c->acc_lsb_ms2 > 0.0f) || !(c->tof_lsb_m > 0.0f)) return false;
@@ -633,7 +633,7 @@ static bool close_due(const hf_recorder_t *r) {
 /* The end of every tick: count it; a full block's close, then a pending seal step, then a
  * reserved snapshot's copy or as much of its CRC as fits. Each waits for a tick with room for it;
  * a close at most REC_CLOSE_WAIT_MAX ticks (data_need has room for the ticks in between), a seal
- * 2 x REC_DEFER_MAX, a snapshot's copy REC_SNAP_WAIT_MAX (then they run anyway); a snapshot's CRC has no
+ * REC_SEAL_WAIT_MAX, a snapshot's copy REC_SNAP_WAIT_MAX (then they run anyway); a snapshot's CRC has no
  * deadline (the next snapshot is reserved only after it). room: what is left of the tick (tick_room, less this
  * tick's own long coding); block_work: a block was opened on this tick. */
 static void tick_tail(hf_recorder_t *r, int32_t room, bool block_work) {
@@ -670,7 +670,7 @@ static void tick_tail(hf_recorder_t *r, int32_t room, bool block_work) {
             r->seal_deferred = 0u;
             room -= (int32_t)(REC_COST_SEAL_STEP + words * REC_COST_CRC_WORD +
                               (r->seal_pending ? 0u : REC_COST_SEAL_FINISH));
-        } else if (r->seal_deferred >= 2u * REC_DEFER_MAX) {
+        } else if (r->seal_deferred >= REC_SEAL_WAIT_MAX) {
             seal_step(r, REC_SEAL_WORDS);
             r->seal_deferred = 0u;
             room = 0;
@@ -691,7 +691,8 @@ static void tick_tail(hf_recorder_t *r, int32_t room, bool block_work) {
     }
     if (r->snap_pending && room >= (int32_t)(REC_COST_CRC_STEP + REC_COST_CRC_WORD)) {
         /* as many words as fit */
-        snapshot_crc_step(r, 4u * (((uint32_t)room - REC_COST_CRC_STEP) / REC_COST_CRC_WORD));
+        const uint32_t fit = 4u * (((uint32_t)room - REC_COST_CRC_STEP) / REC_COST_CRC_WORD);
+        snapshot_crc_step(r, fit < r->cfg.snapshot_chunk ? fit : r->cfg.snapshot_chunk);
     }
 }
 
@@ -901,12 +902,10 @@ __attribute__((noinline)) void hf_recorder_log_tick(hf_recorder_t *r, const hf_i
               : !in->tof_new && !in->flow_new ? log_usual_tick(r, in, fresh != 0u, out)
                                               : log_arrival_tick(r, in, fresh != 0u, out))
         return;
-    /* The work that is not this tick's own (a snapshot's CRC chunk; below, sealing a full block,
-     * copying a snapshot, opening the next block) waits while a tick carries a ToF sample or a
-     * flow frame (this function codes them), or where hf_flight_step worked on a measurement
-     * (tick_work: a flow frame's step or a ToF sample), or (for the seal below) whose own coding
-     * was long (a command change, events, raw samples): those are the heaviest ticks. At most
-     * REC_DEFER_MAX ticks (then the work runs anyway). */
+    /* The general path: a tick the lean paths do not code (the block's first, events, raw
+     * samples, a changed IMU time offset or tick-time escape). The work that is not this tick's
+     * own (the CRC's catch-up, a close, a seal step, a snapshot's copy or CRC) fits into the
+     * room the flight's tick_load leaves (tick_tail); none on a tick whose own coding is long. */
     int32_t room = tick_room(r);
     bool block_work = !r->open; /* the first block opens on this tick */
     if (block_work) open_data_block(r);
