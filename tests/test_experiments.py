@@ -231,6 +231,13 @@ def test_report_renders_short(tmp_path):
     assert (out / "computation.png").exists() and (out / "hover_5cm_paper_axes.png").exists()
     g = res["goals"]["hover_5cm"]
     assert "lateral_rms_cm" in g["fidelity"] and "lateral_rms_cm" in g["improvement"]
+    # every missed goal has a line in the "why" section (a cause or 'unexplained'), in both outputs
+    assert "## Why each goal was missed" in md
+    missed = {(n, q, k) for n, gg in res["goals"].items() for q in ("fidelity", "improvement")
+              for k, v in gg[q].items() if not v["met"]}
+    said = {(n, r["question"], r["metric"]) for n, rs in doc["why"].items() for r in rs}
+    assert said == missed
+    assert all(r["cause"] for rs in doc["why"].values() for r in rs)
 
 
 def test_report_cli_single_experiment(tmp_path):

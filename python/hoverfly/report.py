@@ -29,6 +29,7 @@ import numpy as np
 
 from . import experiments as ex
 from .analysis.metrics import EXPERIMENT_METRICS
+from .analysis.misses import DIAG_KEYS, explain, format_reasons
 
 __all__ = ["Variant", "DEFAULT_VARIANTS", "RECOMMENDED_HOVERFLY", "SENSITIVITY", "run_report",
            "fly_variant", "summarise", "format_table", "goals", "from_args"]
@@ -197,7 +198,7 @@ def fly_variant(name: str, variant: Variant, seeds: Sequence[int], *, short: boo
 def summarise(rows: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
     """mean, SD (n-1) of every numeric metric over flights; crashed as a count."""
     out: Dict[str, Any] = {"n": len(rows)}
-    for k in TABLE_METRICS:
+    for k in TABLE_METRICS + DIAG_KEYS:
         vals = np.array([float(r.get(k, float("nan"))) for r in rows], dtype=float)
         ok = vals[np.isfinite(vals)]
         out[k] = float(ok.mean()) if ok.size else float("nan")
@@ -459,6 +460,8 @@ def run_report(repeats: int = 5, out: Optional[str] = "out/report", json_path: O
 
     summary = {n: {"paper": results[n]["paper"], "hoverfly": results[n]["hoverfly"]} for n in names}
     g = goals(summary)
+    why = explain(g, summary, ex.PAPER, len(seeds), without=calib["without"], flow_range=flow_range,
+                  band=FIDELITY_BAND)
     rows = table_rows(summary)
     text = format_table(rows)
     stream = stream if stream is not None else sys.stdout
@@ -466,8 +469,9 @@ def run_report(repeats: int = 5, out: Optional[str] = "out/report", json_path: O
           f"{'short' if short else 'full'} durations, {time.time() - t0:.0f} s", file=stream)
     print(text, file=stream)
     print(_goal_lines(g), file=stream)
+    print(_why_lines(why), file=stream)
 
-    result = {"summary": summary, "all": results, "goals": g, "sensitivity": sens, "flow_range": flow_range,
+    result = {"summary": summary, "all": results, "goals": g, "why": why, "sensitivity": sens, "flow_range": flow_range,
               "onboard": onboard, "variants": [v.key for v in variants], "table": rows, "calibration": calib,
               "seeds": seeds, "short": short, "elapsed_s": time.time() - t0}
     if json_path:
@@ -504,6 +508,8 @@ def _json_doc(result: Mapping[str, Any]) -> Dict[str, Any]:
         e["n"] = res["paper"]["n"]
         doc["experiments"][name] = e
     doc["goals"] = result["goals"]
+    doc["why"] = {name: [{"question": r.question, "metric": r.metric, "ratio": r.ratio, "cause": r.cause,
+                          "text": r.text} for r in rs] for name, rs in result.get("why", {}).items()}
     doc["seeds"] = result["seeds"]
     doc["short"] = result["short"]
     doc["recommended_hoverfly_params"] = RECOMMENDED_HOVERFLY
@@ -517,6 +523,12 @@ def _json_doc(result: Mapping[str, Any]) -> Dict[str, Any]:
         "without_disturbances": {n: {k: s.get(k) for k in ("lateral_rms_cm", "altitude_rms_cm")}
                                  for n, s in cal.get("without", {}).items()}}
     return doc
+
+
+def _why_lines(why: Mapping[str, Any]) -> str:
+    lines = ["", "why each goal was missed (hoverfly.analysis.misses; measured on these flights, mean over seeds):"]
+    lines += ["  " + x for x in format_reasons(why)] or ["  (no goal missed)"]
+    return "\n".join(lines)
 
 
 def _goal_lines(g: Mapping[str, Any]) -> str:
@@ -559,6 +571,23 @@ def write_markdown(out: Path, result: Mapping[str, Any], flights: Mapping[Tuple[
     L.append("## Goals")
     L.append("")
     L.append("```" + _goal_lines(result["goals"]) + "\n```")
+    L.append("")
+    L.append("## Why each goal was missed")
+    L.append("")
+    L.append("Causes found in this run's own flights (hoverfly.analysis.misses: each cause, the numbers it "
+             "rests on and its threshold are defined there; `unexplained` where no rule applies; "
+             "docs/experiments.md has the longer account).")
+    L.append("")
+    why = result.get("why") or {}
+    if why:
+        L.append("| experiment | goal | metric | ratio | cause | evidence |")
+        L.append("|---|---|---|---|---|---|")
+        for name, rs in why.items():
+            for r in rs:
+                L.append(f"| {name} | {r.question} | {r.metric} | {r.ratio:.2f} | {r.cause} | "
+                         f"{r.text.replace('|', '/')} |")
+    else:
+        L.append("No goal was missed.")
     L.append("")
     if figures:
         fp = fig_fidelity(out, summary)

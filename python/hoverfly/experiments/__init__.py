@@ -22,6 +22,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 
 from ..analysis.metrics import EXPERIMENT_METRICS, experiment_metrics, hover_window
+from ..analysis.misses import flight_diagnostics
 
 __all__ = ["run", "EXPERIMENTS", "SPECS", "ExperimentSpec", "PAPER", "PAPER_DERIVED", "commands_for",
            "EXPERIMENT_METRICS", "TAKEOFF_S", "REQUEST_S"]
@@ -195,6 +196,8 @@ def _run_spec(spec: ExperimentSpec, seed: int = 0, stack: str = "hoverfly", comp
     # the paper's "position estimation error within 1.96 cm" (setpoint flight): the largest 3-D
     # estimate error in the window
     metrics["est_position_max_cm"] = _est_position_max_cm(scored, w)
+    # what the usual causes of a missed goal leave in the flight (analysis.misses, the report's "why")
+    metrics.update(flight_diagnostics(scored, w, TAKEOFF_S))
     if spec.trajectory is not None:
         i = int(np.searchsorted(flight.time_s, REQUEST_S + 0.05))
         act = flight.estimates.get("cmd.activity")
