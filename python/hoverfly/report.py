@@ -350,10 +350,23 @@ def fig_fidelity(out: Path, summary: Mapping[str, Any]) -> Path:
     fig, ax = plt.subplots(figsize=(8, 0.28 * len(labels) + 1.2))
     y = np.arange(len(labels))
     ok = [(FIDELITY_BAND[0] <= r <= FIDELITY_BAND[1]) for r in ratios]
-    ax.barh(y, ratios, color=["tab:green" if o else "tab:red" for o in ok])
+    # bars from 1 (the paper's figure) on a log axis: a twin at 0.5x and one at 2x are as long
+    r_plot = np.asarray([r if math.isfinite(r) and r > 0 else 1.0 for r in ratios])
+    ax.barh(y, r_plot - 1.0, left=1.0, color=["tab:green" if o else "tab:red" for o in ok])
+    for yi, r in zip(y, ratios):
+        if math.isfinite(r) and r > 0:
+            ax.text(r * (1.04 if r >= 1 else 0.96), yi, f"{r:.2f}", va="center",
+                    ha="left" if r >= 1 else "right", fontsize=6)
     ax.axvspan(*FIDELITY_BAND, color="tab:green", alpha=0.1)
     ax.axvline(1.0, color="k", lw=0.8)
     ax.set_xscale("log")
+    lo_x = min(0.25, 0.8 * float(np.min(r_plot)))
+    hi_x = max(4.0, 1.3 * float(np.max(r_plot)))
+    ax.set_xlim(lo_x, hi_x)
+    ticks = [t for t in (0.25, 0.5, 0.67, 1.0, 1.5, 2.0, 4.0, 8.0, 16.0) if lo_x <= t <= hi_x]
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([f"{t:g}" for t in ticks])
+    ax.xaxis.set_minor_formatter(plt.NullFormatter())
     ax.set_yticks(y)
     ax.set_yticklabels(labels, fontsize=7)
     ax.invert_yaxis()
