@@ -432,3 +432,36 @@ def test_simulator_feeds_the_mocap_model_as_external_pose():
     assert abs(n_samples - hz * 0.5) <= 2, (n_samples, hz)
     # the kept sample is the mocap trace's (float32)
     np.testing.assert_allclose(est["ext_pos_m"][-1], f.mocap_pos_m[-1], atol=1e-6)
+
+
+@pytest.mark.parametrize("computer", ["onboard", "offboard"])
+def test_lateral_estimate_follows_the_lift_off(computer):
+    """lateral.release_thrust_frac (flight.c, mirrored by the twin): on the gear in a take-off the
+    lateral estimate is held at rest until the thrust nears the weight, not until the ToF sees the
+    rise (airborne). The paper robot's gust moves it from lift-off on, ~0.2 cm before airborne
+    (docs/experiments.md). Checked on mocap_feedback (whose score is the onboard estimate): with
+    the hoverfly stack's 0.9 the first flow frame of seed 0 is taken before airborne and the
+    estimate moves on the gear; with 0 (the paper's hold) no frame is taken and the velocity stays
+    exactly 0 until airborne; and over seeds 0-4 the estimate's lateral RMS falls below 0.75x of the
+    hold's (measured 0.23 vs 0.39 cm onboard, 0.24 vs 0.38 offboard: seeds 1 and 2, where the robot
+    moved most at lift-off, carry the difference; 0.75 leaves a quarter of the gain as margin)."""
+    from hoverfly import experiments as ex
+
+    def first(a):
+        i = np.flatnonzero(a)
+        return int(i[0]) if i.size else None
+
+    out, mean = {}, {}
+    for frac in (0.9, 0.0):
+        runs = [ex.run("mocap_feedback", seed=s, computer=computer,
+                       flight_params={"lateral.release_thrust_frac": frac}) for s in range(5)]
+        est = runs[0][0].estimates
+        i_air = first(est["cmd.airborne"] > 0)
+        i_flow = first(est["lat.accepted"] > 0)
+        moving_before = bool(np.any(np.abs(est["lat.v_ms"][:i_air]) > 0))
+        out[frac] = (i_air, i_flow, moving_before)
+        mean[frac] = float(np.mean([m["est_lateral_rms_cm"] for _, m in runs]))
+    (a9, f9, mv9), (a0, f0, mv0) = out[0.9], out[0.0]
+    assert f9 is not None and f9 < a9 and mv9, out
+    assert f0 is not None and f0 >= a0 and not mv0, out
+    assert mean[0.9] < 0.75 * mean[0.0], mean

@@ -66,9 +66,13 @@ HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         p->flow.use_window = 1.0f;
         p->flow.use_lever_arm = 1.0f;
         p->flow.latency_s = 0.004f;         /* assumption: half a frame at ~120 fps */
-        p->flow.min_squal = 5.0f;           /* featureless or lost: squal near 0. At 15 the simulated
+        p->flow.min_squal = 2.0f;           /* featureless or lost: squal near 0. At 15 the simulated
                                                PAA3905 below its 80 mm focus (squal ~20-45 at 5 cm)
-                                               was gated often: hover_5cm 3.8 -> 2.1 cm at 5 */
+                                               was gated often: hover_5cm 3.8 -> 2.1 cm at 5; at 5 the
+                                               defocused frames of lift-off (camera ~1-2 cm up, squal
+                                               2-8) were: hover_5cm est. lateral 0.52 / 0.46 / 0.43 /
+                                               0.43 / 0.43 cm at 5 / 4 / 3 / 2 / 1, 2 the middle of
+                                               the plateau */
         p->flow.max_rate_rads = 7.4f;       /* PAA3905 datasheet max flow */
         p->flow.sat_frac = 0.85f;           /* a clamped axis reads down to ~0.9 of the limit here (one
                                                tick of report jitter on a 10 ms frame: -17 %; the
@@ -87,6 +91,12 @@ HF_COLD void hf_flight_params_default(hf_flight_params_t *p, hf_stack_t stack) {
         /* the covariance propagated once before each flow update, over the time since, not on
          * every tick (~100 instructions a tick; the same process noise, the damping over the sum) */
         p->lateral.cov_lazy = 1.0f;
+        /* lift-off: the floor holds the robot laterally through friction, mu (W - T), which is
+         * gone once the thrust nears the weight; the ToF sees the 2 mm rise (airborne) ~0.1 s
+         * later, while the gust already moves the robot. Released at the airborne detector's
+         * thrust fraction, the flow follows the lift-off: hover_5cm est. lateral 0.43 -> 0.37 cm
+         * (seeds 0-4, with flow.min_squal 2), docs/experiments.md */
+        p->lateral.release_thrust_frac = 0.9f;
         /* position integral: what rejects the real robot's slow lateral disturbance (the trim
          * tilt it flies with until the integral has learned it). Tuned on hover_5cm only (seeds
          * 0-4, lateral RMS 1.48 / 0.95 / 0.70 / 0.59 / 0.59 / 0.60 cm at ki 3 / 6 / 10 / 15 / 20 /
@@ -427,6 +437,12 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
     const bool use_ext = p->nav_source > 0.5f && f->has_ext;
     hf_vec3_t thrust_axis = hf_q_body_z_in_world(f->q_thrust);
     bool on_ground = hf_commander_on_ground(&f->cmd);
+    /* the lateral estimate's ground hold: on the gear, until the take-off's thrust nears the
+     * weight (lateral.release_thrust_frac > 0; 0: until airborne) */
+    bool lat_ground = on_ground;
+    if (lat_ground && f->cmd.mode == HF_MODE_TAKEOFF && p->lateral.release_thrust_frac > 0.0f &&
+        thrust_prev > p->lateral.release_thrust_frac * mass * HF_GRAVITY_MS2)
+        lat_ground = false;
 
     /* --- the tick's deferrable work: the paper stack's schedule (outer_ticks 1) or the budgeted
      * one (plan_item, above). The paper's: the outer loop on every tick; no measurement step on a
@@ -534,7 +550,7 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
 
     /* --- lateral --- */
     HF_STAGE(HF_STAGE_LATERAL);
-    if (on_ground) {
+    if (lat_ground) {
         float x = f->lat.pos_m[0], y = f->lat.pos_m[1];
         hf_lateral_reset(&f->lat, x, y); /* velocity 0, position kept until the next take-off */
     } else {
@@ -544,22 +560,22 @@ __attribute__((noinline)) void hf_flight_step(hf_flight_t *f, const hf_input_t *
      * frame's arrival tick is the new frame's integral (or the previous frame's update, which the
      * loop below finishes) */
     const bool flow_new_step = flow_step && scheduled && in->flow_new && f->flow_stage != 3u;
-    if (flow_step && !(scheduled && in->flow_new)) flow_next_step(f, on_ground, q_imu);
+    if (flow_step && !(scheduled && in->flow_new)) flow_next_step(f, lat_ground, q_imu);
     if (in->flow_new) {
         /* a new frame before the previous one is done (frames faster than any optical-flow
          * sensor's, or busy ticks throughout): the previous one is finished first */
-        while (f->flow_stage != 0u) flow_next_step(f, on_ground, q_imu);
+        while (f->flow_stage != 0u) flow_next_step(f, lat_ground, q_imu);
         f->pending_flow_t_us = in->flow_t_us;
         f->pending_flow_dx = in->flow_dx;
         f->pending_flow_dy = in->flow_dy;
         f->pending_flow_squal = in->flow_squal;
         f->flow_stage = 1u; /* its first step on a later tick */
         f->flow_wait = 0u;
-        if (flow_new_step) flow_integrate(f, on_ground); /* or now */
+        if (flow_new_step) flow_integrate(f, lat_ground); /* or now */
     } else if (scheduled && f->flow_stage != 0u) {
         f->flow_wait++; /* ticks since the frame arrived */
     }
-    if (!on_ground) hf_lateral_integrate(&f->lat, dt);
+    if (!lat_ground) hf_lateral_integrate(&f->lat, dt);
 
     /* --- commander --- */
     HF_STAGE(HF_STAGE_COMMANDER);

@@ -206,7 +206,9 @@ static void test_flow_gates(void) {
     hf_calibration_default(&cal);
     hf_vec3_t z = hf_v3(0, 0, 0);
     hf_quat_t q = hf_q_identity();
-    CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 2, 0.01f, z, z, 0.05f, q).status == HF_FLOW_REJECT_QUALITY);
+    /* the quality gate (min_squal 2): squal 1 (a featureless image) is rejected, 2 is not */
+    CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 1, 0.01f, z, z, 0.05f, q).status == HF_FLOW_REJECT_QUALITY);
+    CHECK(hf_flow_measure(&fp.flow, NULL, &cal, 5, 0, 2, 0.01f, z, z, 0.05f, q).status == HF_FLOW_OK);
     /* 40 counts in 10 ms = 8.5 rad/s > 7.4 rad/s: the sensor saturates. The hoverfly stack keeps
      * the clamped axis as a bound (bit 0), the other axis as a measurement; with sat_frac 0 the
      * frame is rejected */

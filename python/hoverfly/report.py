@@ -45,14 +45,10 @@ NO_WORSE = ("altitude_rms_cm",)
 FIDELITY_BAND = (0.67, 1.5)
 
 # Flight-software changes we recommend for the hoverfly stack (docs/experiments.md, "What the
-# hoverfly stack should change"): flown as a what-if only, never in the "hoverfly" column.
-RECOMMENDED_HOVERFLY: Dict[str, float] = {
-    # the surface-quality gate (15) rejects the defocused frames of the first 2-3 cm of the climb
-    # (the PAA3905 is specified from 8 cm; the twin's squal there is 5-14): the filter coasts
-    # through lift-off, where the mismatch tip and the trim error move the robot fastest, and
-    # misses ~1 cm of it for the rest of the flight. The flow there is noisier, not wrong.
-    "flow.min_squal": 5.0,
-}
+# hoverfly stack could change next"): flown as a what-if only, never in the "hoverfly" column.
+# Empty: nothing beyond the stack's own parameters (the last entries, flow.min_squal 15 -> 5 -> 2,
+# were adopted: flight.c), so the report flies no "hoverfly_rec" column.
+RECOMMENDED_HOVERFLY: Dict[str, float] = {}
 
 
 @dataclass(frozen=True)
@@ -72,11 +68,12 @@ class Variant:
 DEFAULT_VARIANTS: Tuple[Variant, ...] = (
     Variant("paper", "twin, paper stack", "paper"),
     Variant("hoverfly", "twin, hoverfly stack", "hoverfly"),
-    Variant("hoverfly_rec", "what-if: hoverfly + recommended params", "hoverfly", RECOMMENDED_HOVERFLY,
-            what_if=True),
+    *((Variant("hoverfly_rec", "what-if: hoverfly + recommended params", "hoverfly", RECOMMENDED_HOVERFLY,
+               what_if=True),) if RECOMMENDED_HOVERFLY else ()),
     Variant("paper_cal", "what-if: paper stack after a calibration flight", "paper", {}, True, what_if=True),
-    Variant("hoverfly_rec_cal", "what-if: hoverfly + recommended params after a calibration flight",
-            "hoverfly", RECOMMENDED_HOVERFLY, True, what_if=True),
+    Variant("hoverfly_rec_cal" if RECOMMENDED_HOVERFLY else "hoverfly_cal",
+            "what-if: hoverfly" + (" + recommended params" if RECOMMENDED_HOVERFLY else " stack")
+            + " after a calibration flight", "hoverfly", RECOMMENDED_HOVERFLY, True, what_if=True),
 )
 
 # Sensitivity: each plant parameter x 0.5 and x 1.5 (the flight software keeps its beliefs)
@@ -613,7 +610,8 @@ def write_markdown(out: Path, result: Mapping[str, Any], flights: Mapping[Tuple[
         L.append("## What-ifs (not the two stacks as configured)")
         L.append("")
         L.append("Recommended hoverfly parameters (flight-software overrides, flown only here): "
-                 + ", ".join(f"`{k} = {v:g}`" for k, v in RECOMMENDED_HOVERFLY.items())
+                 + (", ".join(f"`{k} = {v:g}`" for k, v in RECOMMENDED_HOVERFLY.items())
+                    or "none beyond the stack's own")
                  + ". The calibration flight is `hoverfly.calibrate.calibrate_on_twin` (a hover on its "
                    "own seed; gyro bias in flight, attitude trim, torque trim, lift scale), flown with the "
                    "variant's stack before the experiments.")

@@ -53,6 +53,9 @@ typedef struct {
     float cov_lazy;          /* 1: hf_lateral_predict leaves the covariance to hf_lateral_propagate,
                                 which propagates it over the time since (once before an update);
                                 0: every predict propagates it */
+    float release_thrust_frac; /* on the gear in a take-off the estimate is held (velocity 0)
+                                until the thrust exceeds this fraction of the weight (flight.c);
+                                0: until the take-off is airborne (the ToF sees the rise) */
 } hf_lateral_params_t;
 
 typedef struct {

@@ -160,6 +160,7 @@ _Static_assert(sizeof(hf_flow_status_t) == 4, "hf_flow_status_t size");
     X(T, F, lateral.accel_noise_ms2) X(T, F, lateral.drag_per_s) X(T, F, lateral.gate_sigma)       \
     X(T, F, lateral.stale_s) X(T, F, lateral.p0_v_m2s2) X(T, F, lateral.gate_reset_after)          \
     X(T, F, lateral.bias_noise_ms2) X(T, F, lateral.p0_bias_ms2) X(T, F, lateral.max_bias_ms2) X(T, F, lateral.cov_lazy)     \
+    X(T, F, lateral.release_thrust_frac)                                                           \
     X(T, F, commander.takeoff_height_m) X(T, F, commander.takeoff_s)                               \
     X(T, F, commander.lateral_engage_m) X(T, F, commander.liftoff_m)                               \
     X(T, F, commander.takeoff_abort_s) X(T, F, commander.takeoff_tolerance_m)                      \

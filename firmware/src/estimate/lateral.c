@@ -17,6 +17,7 @@ HF_COLD void hf_lateral_params_default(hf_lateral_params_t *p) {
     p->p0_bias_ms2 = 0.0f;
     p->max_bias_ms2 = 1.0f;
     p->cov_lazy = 0.0f;
+    p->release_thrust_frac = 0.0f; /* paper: held until airborne */
 }
 
 

@@ -421,6 +421,12 @@ class Flight:
             self.q_thrust = m.q_mul(self.ext_q_now, self.q_trim)
         thrust_axis = m.q_body_z_in_world(self.q_thrust)
         on_ground = self.cmd.on_ground()
+        # the lateral estimate's ground hold: on the gear, until the take-off's thrust nears the
+        # weight (lateral.release_thrust_frac > 0; 0: until airborne), as flight.c
+        lat_ground = on_ground
+        rf = p.lateral.release_thrust_frac
+        if lat_ground and self.cmd.mode == MODE_TAKEOFF and rf > 0.0 and thrust_prev > rf * mass * m.GRAVITY_MS2:
+            lat_ground = False
 
         # --- the tick's deferrable work (flight.c): the paper stack's schedule (outer_ticks 1: a
         # flow frame's step or a ToF sample per tick, a ToF sample waits for a tick without a flow
@@ -525,7 +531,7 @@ class Flight:
                     self.alt.zdot_ms = 0.0
 
         # --- lateral ---
-        if on_ground:
+        if lat_ground:
             self.lat.reset(self.lat.pos_m[0], self.lat.pos_m[1])  # velocity 0, position kept
         else:
             self.lat.predict(dt, m.div(thrust_axis[0] * thrust_prev, mass), m.div(thrust_axis[1] * thrust_prev, mass))
@@ -533,11 +539,11 @@ class Flight:
         # schedule, of the frame arriving on this tick when one does)
         flow_new_step = flow_step and scheduled and inp.flow_new and self.flow_stage != 3
         if flow_step and not (scheduled and inp.flow_new):
-            self._flow_next_step(on_ground, q_imu)
+            self._flow_next_step(lat_ground, q_imu)
         if inp.flow_new:
             # a new frame before the previous one is done: the previous one is finished first
             while self.flow_stage != 0:
-                self._flow_next_step(on_ground, q_imu)
+                self._flow_next_step(lat_ground, q_imu)
             self.pending_flow_t_us = inp.flow_t_us
             self.pending_flow_dx = inp.flow_dx
             self.pending_flow_dy = inp.flow_dy
@@ -545,10 +551,10 @@ class Flight:
             self.flow_stage = 1  # its first step on a later tick
             self.flow_wait = 0
             if flow_new_step:
-                self._flow_integrate(on_ground)  # or now
+                self._flow_integrate(lat_ground)  # or now
         elif scheduled and self.flow_stage != 0:
             self.flow_wait += 1  # ticks since the frame arrived
-        if not on_ground:
+        if not lat_ground:
             self.lat.integrate(dt)
 
         # --- commander ---

@@ -30,6 +30,7 @@ class LateralParams:
     p0_bias_ms2: float
     max_bias_ms2: float
     cov_lazy: float = 0.0  # 1: predict leaves the covariance to propagate() (lateral.h)
+    release_thrust_frac: float = 0.0  # the take-off's ground hold ends at this thrust / weight (flight.c)
 
     @classmethod
     def from_flat(cls, flat, prefix="lateral"):
