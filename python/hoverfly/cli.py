@@ -126,12 +126,22 @@ def _cmd_fly(args) -> int:
           f"{args.mode} mode, seeds {args.seed}..{args.seed + args.repeats - 1}")
     keys = [k for k, v in first.items() if isinstance(v, float)]
     width = max(len(k) for k in keys)
-    for k in keys:
+
+    def line(k: str) -> None:
         vals = [r[k] for r in rows]
         mean = sum(vals) / len(vals)
         sd = math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)) if len(vals) > 1 else 0.0
         print(f"  {k:<{width}}  {mean:9.3f}" + (f" ± {sd:.3f}" if len(vals) > 1 else ""))
+
+    for k in keys:
+        if not k.startswith("diag_"):
+            line(k)
     print(f"  {'crashed':<{width}}  {sum(bool(r['crashed']) for r in rows)} of {len(rows)}")
+    diag = [k for k in keys if k.startswith("diag_")]
+    if diag:  # what the report's "why" rests on (hoverfly.analysis.misses), not metrics
+        print("diagnostics (hoverfly.analysis.misses):")
+        for k in diag:
+            line(k)
     return 0
 
 
