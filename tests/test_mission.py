@@ -78,7 +78,7 @@ def test_terrain_following_holds_height_above_the_hump(flights, course):
     assert tf["seconds_over"] > 0.5  # the path does cross the hump
     # |height above the hump surface - setpoint|: a robot holding a WORLD height would be off by the
     # hump's height, 3 / 2 cm at its top. Bounds: the largest deviation under half the hump's
-    # height (1.5 / 1 cm; measured 1.00 / 0.67 cm on seed 0, 0.75-1.06 / 0.58-0.70 on seeds 0-2: the
+    # height (1.5 / 1 cm; measured 1.00 / 0.68 cm on seed 0, 0.84-1.04 / 0.63-0.68 on seeds 0-2: the
     # transient where the surface rises under the robot faster than the 11 rad/s height loop
     # follows), and its RMS under 0.5 cm (measured 0.33 / 0.39, seed 0; a world-height robot's would be
     # the hump's mean height over the crossing, over 1 cm).
