@@ -38,7 +38,9 @@ def _flight(n=2400, vx=0.0, yaw_rate=0.0, omega_x_amp=0.0, rate_delay_ticks=0, r
     return SimpleNamespace(
         time_s=t, tick_hz=HZ, quat=quat, vel_ms=vel, omega_rads=omega, pos_m=pos, mocap_pos_m=mocap,
         plant_params={"flow_pos_m": [0.0, 0.0, cam_z], "flow_max_rate_rads": 7.4, "mocap_att_noise_rad": math.radians(0.7)},
-        estimates={"nav.yaw_rad": yaw * yaw_scale, "att.rate_rads": rate, "nav.pos_m": nav,
+        estimates={"euler_rad": np.column_stack([np.zeros(n), np.zeros(n), yaw * yaw_scale]),
+                   "nav.yaw_rad": np.zeros(n),  # stale on purpose: the diagnostic must not read it
+                   "att.rate_rads": rate, "nav.pos_m": nav,
                    "nav.vel_ms": nav_v[:, :2], "alt.zdot_ms": nav_v[:, 2]})
 
 
@@ -47,6 +49,18 @@ def test_true_flow_rate_follows_the_sensor_model():
     f = _flight(vx=0.4)
     r = W.true_flow_rate(f)
     assert r[-1, 0] == pytest.approx(0.4 / 0.045, rel=1e-12) and r[-1, 1] == pytest.approx(0.0, abs=1e-12)
+    # yawed +90 deg: body x is world y, body y is world -x, so a world-x velocity is body -y
+    f = _flight(vx=0.4)
+    f.quat[:] = [math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)]
+    r = W.true_flow_rate(f)
+    assert r[-1, 0] == pytest.approx(0.0, abs=1e-12) and r[-1, 1] == pytest.approx(-0.4 / 0.045, rel=1e-12)
+    # rolled 10 deg about body x: the camera (5 mm below) sits at 0.05 - 0.005 cos 10deg and looks
+    # along the tilted axis, D = h_cam / cos 10deg; world-x velocity stays body x
+    a = math.radians(10.0)
+    f = _flight(vx=0.4)
+    f.quat[:] = [math.cos(a / 2), math.sin(a / 2), 0.0, 0.0]
+    r = W.true_flow_rate(f)
+    assert r[-1, 0] == pytest.approx(0.4 / ((0.05 - 0.005 * math.cos(a)) / math.cos(a)), rel=1e-12)
     # a pure pitch rate w_y at rest: rate_x = (w x r)_x / D - w_y = w_y r_z / D - w_y
     f = _flight()
     f.omega_rads[:] = [0.0, 2.0, 0.0]
@@ -139,7 +153,8 @@ def test_explain_names_a_cause_only_with_its_evidence():
 
 
 def test_explain_within_spread():
-    # ratio 0.52 for a limit of 0.5, with SDs of 20 % over 5 seeds: SE ~0.13 > 0.02
+    # ratio 0.52 for a limit of 0.5, with SDs of 20 % over 5 seeds: SE 0.52 x hypot(0.2, 0.2) / sqrt 5
+    # = 0.066 > 0.02
     goals = {"x": {"fidelity": {}, "improvement": {"lateral_rms_cm": _goal(0.52, 0.5)},
                    "no_crash": {"paper": True, "hoverfly": True}}}
     summary = {"x": {"paper": _summary(lateral_rms_cm=4.0, lateral_rms_cm_sd=0.8),

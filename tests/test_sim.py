@@ -444,7 +444,10 @@ def test_lateral_estimate_follows_the_lift_off(computer):
     estimate moves on the gear; with 0 (the paper's hold) no frame is taken and the velocity stays
     exactly 0 until airborne; and over seeds 0-4 the estimate's lateral RMS falls below 0.75x of the
     hold's (measured 0.23 vs 0.39 cm onboard, 0.24 vs 0.38 offboard: seeds 1 and 2, where the robot
-    moved most at lift-off, carry the difference; 0.75 leaves a quarter of the gain as margin)."""
+    moved most at lift-off, carry the difference; the bound asks for a 25 % reduction where ~40 % is
+    measured). On this robot the take-off's climb starts at ~0.96 of the weight, so 0.9 releases
+    the hold from the take-off's first ticks (0.8-0.99 fly the same); before the take-off request
+    (DISARMED) the hold stays, checked too."""
     from hoverfly import experiments as ex
 
     def first(a):
@@ -459,6 +462,8 @@ def test_lateral_estimate_follows_the_lift_off(computer):
         i_air = first(est["cmd.airborne"] > 0)
         i_flow = first(est["lat.accepted"] > 0)
         moving_before = bool(np.any(np.abs(est["lat.v_ms"][:i_air]) > 0))
+        i_req = int(np.searchsorted(runs[0][0].time_s, ex.TAKEOFF_S))
+        assert not np.any(np.abs(est["lat.v_ms"][:i_req]) > 0)  # at rest before the request: held
         out[frac] = (i_air, i_flow, moving_before)
         mean[frac] = float(np.mean([m["est_lateral_rms_cm"] for _, m in runs]))
     (a9, f9, mv9), (a0, f0, mv0) = out[0.9], out[0.0]

@@ -537,7 +537,7 @@ def _json_doc(result: Mapping[str, Any]) -> Dict[str, Any]:
 
 def _why_lines(why: Mapping[str, Any]) -> str:
     lines = ["", "why each goal was missed (hoverfly.analysis.misses; measured on these flights, mean over seeds):"]
-    lines += ["  " + x for x in format_reasons(why)] or ["  (no goal missed)"]
+    lines += ["  " + x for x in format_reasons(why)] or ["  (no fidelity or improvement goal missed)"]
     return "\n".join(lines)
 
 

@@ -49,6 +49,7 @@ DIAG_KEYS = (
     "diag_flow_over_clamp_frac",   # share of the window's rows with |true flow| > the clamp, either axis
     "diag_flow_rate_max_rads",     # the largest true image-motion rate in the window, either axis
     "diag_heading_drift_deg",      # |change of (estimated - true) yaw| from the window's start to its end
+                                   # (the estimate: the per-tick attitude, metrics.estimated_euler)
     "diag_yaw_turns",              # true yaw turned in the window / 360 deg
     "diag_rate_lag_dps",           # body-rate error RMS with the estimate taken one tick later
     "diag_rate_mean_dps",          # its steady part: the window's mean error per axis, pooled as the RMS is
@@ -110,10 +111,11 @@ def flight_diagnostics(flight: Any, w: np.ndarray, takeoff_s: float) -> Dict[str
             out["diag_flow_over_clamp_frac"] = float(np.mean(peak[np.isfinite(peak)] > lim))
 
     yaw_true = quat_to_euler(flight.quat)[:, 2]
-    yaw_est = est.get("nav.yaw_rad")
-    if yaw_est is None:
-        e = estimated_euler(flight)
-        yaw_est = e[:, 2] if e is not None else None
+    # the per-tick attitude estimate (the thrust frame; with the controller on motion capture the
+    # estimator's own, experiments._EstimatorView), not nav.yaw_rad: the budgeted schedule
+    # refreshes that only on the outer loop's ticks (up to 10 deg behind on the circle)
+    e = estimated_euler(flight)
+    yaw_est = e[:, 2] if e is not None else est.get("nav.yaw_rad")
     if yaw_est is not None:
         d = wrap_angle(np.asarray(yaw_est, dtype=float).reshape(-1) - yaw_true)
         out["diag_heading_drift_deg"] = abs(math.degrees(float(wrap_angle(d[idx[-1]] - d[idx[0]]))))
