@@ -266,13 +266,13 @@ def explain(goals: Mapping[str, Any], summary: Mapping[str, Mapping[str, Mapping
                     f"(±{se:.2f}) of the ratio at {n} seeds")
                 found = True
             if k in MOVING:
-                for text in (clamp_text(P), heading_text(P)):
+                fr = (flow_range or {}).get(name, {}).get("paper")
+                for cause, text in (("flow_clamp", clamp_text(P)), ("heading", heading_text(P))):
                     if text:
-                        fr = (flow_range or {}).get(name, {}).get("paper")
-                        if text.startswith("the true image") and fr:
+                        if cause == "flow_clamp" and fr:
                             text += f"; with the clamp at x2 the twin's figure is {_g(fr, k):.2f} " \
                                     f"({_g(fr, k) / paper[name][k]:.2f}x the paper's)"
-                        add("fidelity", k, r, "flow_clamp" if "image" in text else "heading", text)
+                        add("fidelity", k, r, cause, text)
                         found = True
                 wo = (without or {}).get(name)
                 if k == "lateral_rms_cm" and r > hi and wo and _g(wo, k) / paper[name][k] <= hi:
